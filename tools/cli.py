@@ -1,0 +1,54 @@
+"""The `kaylion` command: one entry point, one subcommand per module.
+
+Each subcommand module exposes `register(subparsers)` which adds its parser and sets
+`func(args) -> int` on it. Errors from the libraries are caught here and printed as one line.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+from firmware_model import FirmwareModelError
+from hil_bridge import BridgeError
+from plant import PlantError
+from protocols import ProtocolError
+
+# The subcommand modules, in the order `kaylion --help` lists them.
+SUBCOMMAND_MODULES = (
+    "tools.plant_cmd",
+)
+
+# What a user may fix by editing an input: one clear line and this exit code.
+USER_ERRORS = (PlantError, ProtocolError, FirmwareModelError, BridgeError, OSError)
+EXIT_USER_ERROR = 2
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="kaylion",
+        description="Firmware-in-the-loop emulator for the KayLion micro quadrotor.",
+    )
+    subparsers = parser.add_subparsers(dest="command", metavar="COMMAND")
+    subparsers.required = True
+    for name in SUBCOMMAND_MODULES:
+        importlib.import_module(name).register(subparsers)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.func(args) or 0)
+    except USER_ERRORS as err:
+        print(f"kaylion: error: {err}", file=sys.stderr)
+        return EXIT_USER_ERROR
+    except KeyboardInterrupt:
+        print("kaylion: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())
