@@ -1,0 +1,208 @@
+"""The ATtiny13A brushed-ESC firmware: measure the flight CPU's PWM command, drive the MOSFET.
+
+What it models (WIRE_FORMATS §5; design note there, not from a source): an ATtiny13A at
+9.6 MHz (internal RC, CKDIV8 cleared), Timer0 prescaler N=8 (0.833 us per tick, overflow every
+256 ticks = 2048 cycles = 213.3 us) in fast PWM giving 4.69 kHz on OC0A, which drives the
+MOSFET. The command comes from the flight CPU's Timer0/Timer2 fast PWM (8 MHz, N=64:
+488.3 Hz, 2048 us period, high for OCR+1 counts of 8 us; WIRE_FORMATS §4) on a pin-change
+input (PCINT3/PB3). The C this models was compiled with avr-gcc 5.4.0 -Os -mmcu=attiny13a and
+its ISR cycles counted from the disassembly (costs.toml: pin_change_isr, timer_ovf_isr,
+esc_duty_update):
+- PCINT0 ISR: timestamp = (software overflow count << 8 | TCNT0), u16, corrected for a pending
+  overflow. Rising edge: period = now - t_rise, t_rise = now. Falling edge: high = now - t_rise,
+  flag the main loop. Any edge: idle = 0.
+- TIM0_OVF ISR: ovf++, idle++ (saturating); pin high for FULL_ON_OVF = 11 overflows without an
+  edge (2.13..2.35 ms > one 2.048 ms period) -> OCR0A = 255 (a pin held high is the 100 %
+  command); pin low for TIMEOUT_OVF = 29 overflows (6.0..6.2 ms, about 3 periods) -> OCR0A = 0
+  (command lost: motor off).
+- Main loop, after a falling edge once two rising edges have been seen:
+  d = (high * 256 + period / 2) / period (the command's (OCR+1), as a ratio of the period, so the
+  two RC oscillators' mismatch cancels); OCR0A = 0 if d == 0, 255 if d >= 256, else d - 1.
+  OCR0A = 0 is "off": the firmware disconnects OC0A (COM0A = 0), as Arduino analogWrite(0)
+  does, so the MOSFET sees 0 % rather than the 1/256 spike fast PWM would give. Otherwise the
+  MOSFET duty is (OCR0A + 1) / 256.
+- OCR0A is double-buffered in fast PWM: a new value takes effect at the next timer BOTTOM
+  (overflow), so `duty_events` are stamped at that overflow.
+
+Latency: after power-up (or a command loss) the first output needs two rising edges and the
+falling edge after the second: from the first rising edge, one period plus the high time,
+plus the main-loop update and up to one 213 us PWM cycle. Afterwards the output follows each
+falling edge within (update ~68 us + <= 213 us), i.e. well inside one 2.048 ms input period.
+
+Known limit of the model: the ISR's pin-level read is taken as the level at the edge; on the
+chip it happens ~27 cycles after the edge (plus up to 51 if the overflow ISR is running), so
+a pulse shorter than ~8 us could be misclassified. The flight side's shortest pulse is 16 us
+(OCR 1) when OCR 0 is sent as a constant low.
+
+Integers only; time in ns from power-on, CPU cycles through f_cpu_hz.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from firmware_model.cycles import CostTable, CycleMeter, default_costs
+from firmware_model.errors import FirmwareModelError
+
+__all__ = ["Attiny13aEsc", "IsrLoad", "EscInputError", "F_CPU_HZ", "TIMER0_PRESCALER",
+           "FULL_ON_OVF", "TIMEOUT_OVF", "SRAM_BYTES", "STATE_BYTES", "STACK_BYTES",
+           "ISR_BUDGET_CYCLES"]
+
+F_CPU_HZ = 9_600_000
+TIMER0_PRESCALER = 8
+CYCLES_PER_OVF = 256 * TIMER0_PRESCALER
+FULL_ON_OVF = 11
+TIMEOUT_OVF = 29
+SRAM_BYTES = 64  # WIRE_FORMATS §5, iotn13a.h
+# .bss of the compiled C (avr-size): ovf 1, t_rise 2, period 2, high 2, idle 1, flags 1, rises 1
+STATE_BYTES = 10
+# Worst stack: crt0's call of main (2) + RCALL __udivmodsi4 (2, it pushes nothing) + an ISR on
+# top (return address 2 + 9 pushes in the PCINT0 prologue); ISRs do not nest.
+STACK_BYTES = 2 + 2 + 2 + 9
+# An ISR must end before the shortest event it must see next: the 16 us pulse of OCR 1 is
+# 153 cycles and may queue behind the overflow ISR, so each ISR <= 96 cycles (10 us).
+ISR_BUDGET_CYCLES = 96
+# Cycles from the edge to the TCNT0 read: response 4 + RJMP 2 + 20 prologue + 1.
+_SAMPLE_DELAY_CYCLES = 27
+
+
+class EscInputError(FirmwareModelError):
+    """Edges or times fed to the ESC model out of order or malformed."""
+
+
+@dataclass(frozen=True)
+class IsrLoad:
+    """CPU cycles spent in ISRs against cycles elapsed since power-on."""
+
+    isr_cycles: int
+    elapsed_cycles: int
+
+    @property
+    def ppm(self) -> int:
+        """ISR load in parts per million of the CPU."""
+        return self.isr_cycles * 1_000_000 // self.elapsed_cycles if self.elapsed_cycles else 0
+
+
+class Attiny13aEsc:
+    """One ESC: `feed_edge` the command pin's edges in time order, `advance` to run timeouts."""
+
+    def __init__(self, costs: CostTable | None = None, f_cpu_hz: int = F_CPU_HZ) -> None:
+        if f_cpu_hz <= 0:
+            raise EscInputError(f"f_cpu_hz must be > 0, got {f_cpu_hz}")
+        self.f_cpu_hz = f_cpu_hz
+        self.meter = CycleMeter(costs if costs is not None else default_costs())
+        self._isr_cycles = self.meter.costs.cycles("pin_change_isr")
+        self._ovf_cycles = self.meter.costs.cycles("timer_ovf_isr")
+        self._update_cycles = self.meter.costs.cycles("esc_duty_update")
+        self.ram_bytes: int = STATE_BYTES + STACK_BYTES
+        self.duty_events: list[tuple[int, int]] = []
+        self.reset()
+
+    def reset(self) -> None:
+        """Power-on state: output off, nothing measured, clocks at zero."""
+        self.ocr0a = 0
+        self._pending: list[tuple[int, int]] = []  # (overflow index it takes effect, value)
+        self._pin = 0
+        self._t_ns = 0
+        self._ovf_done = 0  # overflows whose ISR has run
+        self._t_rise = 0
+        self._period = 0
+        self._high = 0
+        self._idle = 0
+        self._rises = 0
+        self.duty_events = []
+        self.meter.reset()
+
+    # -- time helpers -------------------------------------------------------------------
+    def _cycles(self, t_ns: int) -> int:
+        return t_ns * self.f_cpu_hz // 1_000_000_000
+
+    def _ns(self, cycles: int) -> int:
+        # ceil: the event is visible at the first ns at or after that cycle
+        return -(-cycles * 1_000_000_000 // self.f_cpu_hz)
+
+    def _ticks16(self, cycles: int) -> int:
+        return (cycles // TIMER0_PRESCALER) & 0xFFFF
+
+    def _write_ocr(self, value: int, at_cycle: int) -> None:
+        """OCR0A write at `at_cycle`: buffered until the next BOTTOM (overflow)."""
+        self._pending.append((at_cycle // CYCLES_PER_OVF + 1, value))
+
+    def _apply_pending(self, upto_ovf: int) -> None:
+        keep = []
+        for ovf, value in self._pending:
+            if ovf <= upto_ovf:
+                if value != self.ocr0a:
+                    self.ocr0a = value
+                    self.duty_events.append((self._ns(ovf * CYCLES_PER_OVF), value))
+            else:
+                keep.append((ovf, value))
+        self._pending = keep
+
+    def _run_overflows(self, upto_cycle: int) -> None:
+        """Run every overflow ISR whose overflow happened at or before `upto_cycle`."""
+        last = upto_cycle // CYCLES_PER_OVF
+        while self._ovf_done < last:
+            self._ovf_done += 1
+            self._apply_pending(self._ovf_done)
+            self.meter.task = "timer0_ovf"
+            self.meter.charge_cycles(self._ovf_cycles)
+            i = self._idle
+            if i != 255:
+                i += 1
+                self._idle = i
+            if self._pin:
+                if i == FULL_ON_OVF:
+                    self._write_ocr(255, self._ovf_done * CYCLES_PER_OVF + self._ovf_cycles)
+            elif i == TIMEOUT_OVF:
+                self._write_ocr(0, self._ovf_done * CYCLES_PER_OVF + self._ovf_cycles)
+                self._rises = 0  # the next measurement starts afresh
+        self._apply_pending(self._ovf_done)
+
+    # -- public API ---------------------------------------------------------------------
+    def advance(self, t_ns: int) -> None:
+        """Run the clock (overflow ISRs, timeouts, buffered OCR0A updates) up to `t_ns`."""
+        if t_ns < self._t_ns:
+            raise EscInputError(f"time went backwards: {t_ns} ns < {self._t_ns} ns")
+        self._t_ns = t_ns
+        self._run_overflows(self._cycles(t_ns))
+
+    def feed_edge(self, t_ns: int, level: int) -> None:
+        """A pin-change edge at `t_ns` to `level` (0 or 1); edges must come in time order."""
+        if level not in (0, 1):
+            raise EscInputError(f"edge level must be 0 or 1, got {level!r}")
+        self.advance(t_ns)
+        if level == self._pin:
+            return  # not a change: no pin-change interrupt
+        self._pin = level
+        edge_cycle = self._cycles(t_ns)
+        now = self._ticks16(edge_cycle + _SAMPLE_DELAY_CYCLES)
+        self.meter.task = "pcint"
+        self.meter.charge_cycles(self._isr_cycles)
+        self._idle = 0
+        if level:
+            self._period = (now - self._t_rise) & 0xFFFF
+            self._t_rise = now
+            if self._rises < 2:
+                self._rises += 1
+            return
+        self._high = (now - self._t_rise) & 0xFFFF
+        if self._rises < 2 or self._period == 0:
+            return
+        # main loop picks up the flag after the ISR and spends the update
+        self.meter.task = "main"
+        self.meter.charge_cycles(self._update_cycles)
+        d = (self._high * 256 + self._period // 2) // self._period
+        value = 0 if d == 0 else 255 if d >= 256 else d - 1
+        self._write_ocr(value, edge_cycle + self._isr_cycles + self._update_cycles)
+
+    def take_duty_events(self) -> list[tuple[int, int]]:
+        """Drain the (t_ns, ocr0a) changes recorded so far."""
+        events, self.duty_events = self.duty_events, []
+        return events
+
+    def isr_load(self, t_ns: int) -> IsrLoad:
+        """ISR cycles against elapsed cycles from power-on to `t_ns` (advances the clock)."""
+        self.advance(t_ns)
+        by = self.meter.by_task
+        return IsrLoad(by.get("pcint", 0) + by.get("timer0_ovf", 0), self._cycles(t_ns))

@@ -1,0 +1,127 @@
+"""X-layout motor mixer: throttle + roll/pitch/yaw commands -> four 8-bit PWM compare values.
+
+What it models: the flight firmware's mixing of the PID outputs into the four motor inputs
+delta_1..4 of eq. 11.17, with the rotor numbering and moment signs of eq. 11.13:
+roll ~ T2+T3-T1-T4, pitch ~ T1+T2-T3-T4, yaw ~ Q1-Q2+Q3-Q4 (rotors 1, 3 clockwise, 2, 4
+counter-clockwise; chapter section 11.4, SEED_FACTS). So, per motor (mV):
+  m1 = T - R + P + Y,  m2 = T + R + P - Y,  m3 = T + R - P + Y,  m4 = T - R - P - Y.
+A positive command on an axis gives a positive moment about it.
+
+Units: commands are motor mean-terminal-voltage in millivolts (the plant's reading of delta,
+firmware contract). The flight CPU cannot measure the battery, so it converts mV to PWM compare
+counts through a nominal battery voltage, here and only here (`MixerConfig.vbat_nominal_mv`,
+set from kaylion_firmware.toml). The compare value drives Timer0/Timer2 fast PWM (8 MHz, N=64:
+high for OCR+1 counts of 8 us out of 256), which the ESC reproduces (esc_attiny13a), so
+duty = (OCR+1)/256 and OCR = round(mV * 256 / vbat) - 1, clamped to 0..255 (0 = off).
+
+Saturation policy: attitude authority first at the top, "reduce throttle first": if any motor
+exceeds full scale, the throttle is lowered by the excess (all four motors move together, the
+differential is kept). At the bottom motors clip at 0 individually (the throttle is not raised:
+at idle stick the pilot expects the motors low), so authority can be lost near zero throttle.
+When the differential alone spans more than full scale, the clipped result at both ends is what
+the firmware outputs; `MixerOutput.saturated` flags any clipping or throttle reduction.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from firmware_model.cycles import CycleMeter
+from firmware_model.errors import FirmwareConfigError
+
+__all__ = ["MixerConfig", "MixerOutput", "mix", "mv_to_compare", "Mixer", "MIX_OPS",
+           "COMPARE_Q"]
+
+COMPARE_Q = 16
+
+# Mixing signs (roll, pitch, yaw) per motor 1..4, from eq. 11.13.
+MIX_SIGNS: tuple[tuple[int, int, int], ...] = ((-1, 1, 1), (1, 1, -1), (1, -1, 1), (-1, -1, -1))
+
+
+@dataclass(frozen=True)
+class MixerConfig:
+    """Nominal battery voltage in mV (the one mV -> PWM scale), 1000..5000."""
+
+    vbat_nominal_mv: int
+
+    def __post_init__(self) -> None:
+        if not 1000 <= self.vbat_nominal_mv <= 5000:
+            raise FirmwareConfigError(
+                f"vbat_nominal_mv {self.vbat_nominal_mv} outside 1000..5000 mV")
+
+    @property
+    def compare_k_q16(self) -> int:
+        """256 / vbat_nominal_mv in Q16, rounded: compare counts per mV (a folded constant)."""
+        v = self.vbat_nominal_mv
+        return ((256 << COMPARE_Q) + v // 2) // v
+
+
+@dataclass(frozen=True)
+class MixerOutput:
+    """Motor commands in mV (after saturation), compare values 0..255, and what clipped."""
+
+    motor_mv: tuple[int, int, int, int]
+    compare: tuple[int, int, int, int]
+    throttle_mv: int  # after "reduce throttle first"
+    saturated: bool
+
+
+def mv_to_compare(mv: int, k_q16: int) -> int:
+    """mV -> 8-bit compare: round(mv * k / 2^16) - 1, clamped 0..255."""
+    c = ((mv * k_q16 + (1 << (COMPARE_Q - 1))) >> COMPARE_Q) - 1
+    return 0 if c < 0 else 255 if c > 255 else c
+
+
+def mix(cfg: MixerConfig, throttle_mv: int, roll_mv: int, pitch_mv: int, yaw_mv: int,
+        armed: bool = True) -> MixerOutput:
+    """Mix one loop's commands (mV) into four motors; all off when not armed."""
+    if not armed:
+        return MixerOutput((0, 0, 0, 0), (0, 0, 0, 0), 0, False)
+    top = cfg.vbat_nominal_mv
+    diff = [sr * roll_mv + sp * pitch_mv + sy * yaw_mv for sr, sp, sy in MIX_SIGNS]
+    t = 0 if throttle_mv < 0 else top if throttle_mv > top else throttle_mv
+    saturated = t != throttle_mv
+    excess = t + max(diff) - top
+    if excess > 0:
+        t -= excess
+        saturated = True
+    motors = []
+    for d in diff:
+        m = t + d
+        if m < 0 or m > top:
+            saturated = True
+            m = 0 if m < 0 else top
+        motors.append(m)
+    k = cfg.compare_k_q16
+    compare = tuple(mv_to_compare(m, k) for m in motors)
+    return MixerOutput(tuple(motors), compare, t, saturated)  # type: ignore[arg-type]
+
+
+# AVR cost of one mix() call (s16 arithmetic on the four motors, 4 compare conversions).
+MIX_OPS: dict[str, int] = {
+    "ld_st_byte": 8 + 4,  # load four s16 commands; store four u8 compare values
+    "add16": 12 + 4 + 2,  # 3 terms x 4 motors, + throttle, excess
+    "cmp16": 4 + 2 + 8,  # max of diff, throttle clamp, per-motor clamps
+    "branch": 14,
+    "mul_s16_s16_s32": 4,  # mv * k
+    "add32": 4,  # rounding half
+    "alu8": 4 * 3,  # >> 16 as byte moves, - 1
+    "cmp32": 4,  # compare clamp
+    "call_ret": 1,
+}
+
+
+class Mixer:
+    """`mix` with a CycleMeter charge (cached kernel total) per call."""
+
+    def __init__(self, cfg: MixerConfig, meter: CycleMeter | None = None) -> None:
+        self.cfg = cfg
+        self.meter = meter
+        self.mix_cycles = meter.costs.total(MIX_OPS) if meter is not None else 0
+
+    def __call__(self, throttle_mv: int, roll_mv: int, pitch_mv: int, yaw_mv: int,
+                 armed: bool = True) -> MixerOutput:
+        """Mix and charge; see `mix`."""
+        if self.meter is not None:
+            self.meter.charge_cycles(self.mix_cycles)
+        return mix(self.cfg, throttle_mv, roll_mv, pitch_mv, yaw_mv, armed)

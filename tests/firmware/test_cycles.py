@@ -1,0 +1,118 @@
+"""Cost table loading and validation, and the cycle meter."""
+
+import tomllib
+from importlib import resources
+
+import pytest
+
+from firmware_model.cycles import (
+    COST_KINDS,
+    REQUIRED_OPS,
+    CostTable,
+    CycleMeter,
+    cycles_to_ns,
+    ns_to_cycles,
+)
+from firmware_model.errors import CostTableError
+from firmware_model.mixer import MIX_OPS, Mixer, MixerConfig
+from firmware_model.pid import PID_STEP_OPS, PidAxis, PidLimits, gains_from_decimal
+
+
+def test_packaged_table_complete():
+    t = CostTable.load()
+    assert set(REQUIRED_OPS) <= set(t.ops())
+    for op in t.ops():
+        assert t.cycles(op) > 0
+        assert t.source(op).strip()
+        assert t.kind(op) in COST_KINDS
+
+
+def test_contract_figures():
+    t = CostTable.load()
+    expect = {"ld_st_byte": 2, "alu8": 1, "add16": 2, "add32": 4, "cmp16": 2, "cmp32": 4,
+              "shift16_bit": 2, "shift32_bit": 4, "branch": 2, "call_ret": 8, "mul8": 2,
+              "mul_s16_s16_s32": 36, "mul_u16_u16_u32": 22, "mul_s32_s32_s32": 69,
+              "div_u16": 200, "div_u32": 600, "div_s32": 646, "float_to_s32": 104,
+              "s32_to_float": 56, "float_mul": 120, "float_add": 110, "isr_entry_exit": 30}
+    assert {k: t.cycles(k) for k in expect} == expect
+    # the ISR estimates must include at least the bare entry/exit
+    for op in ("uart_rx_isr", "uart_udre_isr", "icp1_isr"):
+        assert t.cycles(op) > t.cycles("isr_entry_exit")
+
+
+def _write(tmp_path, text):
+    p = tmp_path / "costs.toml"
+    p.write_text(text)
+    return p
+
+
+def _packaged_text():
+    return resources.files("firmware_model").joinpath("costs.toml").read_text()
+
+
+@pytest.mark.parametrize("row, reason", [
+    ('cycles = 0\nsource = "x"\nkind = "manual"', "cycles"),
+    ('cycles = "3"\nsource = "x"\nkind = "manual"', "cycles"),
+    ('cycles = 3\nkind = "manual"', "source"),
+    ('cycles = 3\nsource = ""\nkind = "manual"', "source"),
+    ('cycles = 3\nsource = "x"\nkind = "guess"', "kind"),
+    ('cycles = 3\nsource = "x"\nkind = "manual"\ncolour = 1', "unknown key"),
+])
+def test_malformed_entry_names_file_and_op(tmp_path, row, reason):
+    p = _write(tmp_path, _packaged_text() + f"\n[ops.zz_bad_op]\n{row}\n")
+    with pytest.raises(CostTableError) as exc:
+        CostTable.load(p)
+    msg = str(exc.value)
+    assert "zz_bad_op" in msg and str(p) in msg and reason in msg
+
+
+def test_missing_required_op_and_missing_file(tmp_path):
+    data = tomllib.loads(_packaged_text())
+    del data["ops"]["crc16_byte"]
+    with pytest.raises(CostTableError, match="crc16_byte"):
+        CostTable.from_mapping(data, origin="x.toml")
+    with pytest.raises(CostTableError, match="nope.toml"):
+        CostTable.load(tmp_path / "nope.toml")
+    with pytest.raises(CostTableError, match="TOML"):
+        CostTable.load(_write(tmp_path, "[ops\n"))
+    with pytest.raises(CostTableError, match="unknown op"):
+        CostTable.load().cycles("no_such_op")
+
+
+def test_meter_charges_tasks_separately():
+    m = CycleMeter()
+    m.task = "imu"
+    assert m.charge("uart_rx_isr", 3) == 3 * m.costs.cycles("uart_rx_isr")
+    m.task = "pid"
+    m.charge("mul_s16_s16_s32")
+    m.charge_cycles(10)
+    assert m.by_task == {"imu": 3 * m.costs.cycles("uart_rx_isr"), "pid": 36 + 10}
+    assert m.total == sum(m.by_task.values())
+    m.reset()
+    assert m.total == 0 and m.by_task == {}
+    with pytest.raises(CostTableError):
+        m.charge("mul8", -1)
+
+
+def test_cached_kernel_totals_equal_per_op_sums():
+    for ops in (PID_STEP_OPS, MIX_OPS):
+        per_op = CycleMeter()
+        for op, n in ops.items():
+            per_op.charge(op, n)
+        assert per_op.costs.total(ops) == per_op.total
+    m = CycleMeter()
+    axis = PidAxis(gains_from_decimal("1.60", "2.45", "0.51", loop_hz=200), PidLimits(500, 2000), m)
+    axis.step(100, 0, 0)
+    mixer = Mixer(MixerConfig(3700), m)
+    mixer(1000, 10, 0, 0)
+    ref = CycleMeter()
+    for ops in (PID_STEP_OPS, MIX_OPS):
+        for op, n in ops.items():
+            ref.charge(op, n)
+    assert m.total == ref.total
+
+
+def test_time_conversion():
+    assert cycles_to_ns(1, 8_000_000) == 125
+    assert ns_to_cycles(5_000_000, 8_000_000) == 40_000
+    assert cycles_to_ns(ns_to_cycles(123_456_000, 8_000_000), 8_000_000) == 123_456_000

@@ -1,0 +1,52 @@
+"""Mixer signs against eq. 11.13 and compare-value saturation."""
+
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from firmware_model.mixer import MixerConfig, mix, mv_to_compare
+
+CFG = MixerConfig(3700)
+S = settings(max_examples=200, deadline=None)
+
+
+def _moments(m):
+    # eq. 11.13 with positive k_T-like weights (thrust ~ command here), Q ~ T
+    t1, t2, t3, t4 = m
+    return (t2 + t3 - t1 - t4, t1 + t2 - t3 - t4, t1 - t2 + t3 - t4)
+
+
+def test_each_axis_gives_its_moment_sign():
+    for axis in range(3):
+        for sign in (1, -1):
+            cmd = [0, 0, 0]
+            cmd[axis] = 200 * sign
+            out = mix(CFG, 1800, *cmd)
+            mom = _moments(out.motor_mv)
+            assert mom[axis] * sign > 0
+            assert all(mom[j] == 0 for j in range(3) if j != axis)
+            assert not out.saturated
+
+
+@S
+@given(st.integers(-1000, 6000), st.integers(-5000, 5000), st.integers(-5000, 5000),
+       st.integers(-5000, 5000))
+def test_saturation_bounds(thr, r, p, y):
+    out = mix(CFG, thr, r, p, y)
+    assert all(0 <= c <= 255 for c in out.compare)
+    assert all(0 <= m <= 3700 for m in out.motor_mv)
+    assert out.throttle_mv <= max(0, min(thr, 3700))
+
+
+def test_reduce_throttle_first_keeps_differential():
+    out = mix(CFG, 3600, 300, 0, 0)
+    assert out.saturated and out.throttle_mv == 3400
+    assert out.motor_mv == (3100, 3700, 3700, 3100)
+    assert _moments(out.motor_mv)[0] == 4 * 300
+
+
+def test_disarmed_and_scale():
+    assert mix(CFG, 2000, 100, 100, 100, armed=False).compare == (0, 0, 0, 0)
+    k = CFG.compare_k_q16
+    assert mv_to_compare(3700, k) == 255
+    assert mv_to_compare(0, k) == 0
+    assert mv_to_compare(1850, k) == 127  # half of 256 counts, minus one
