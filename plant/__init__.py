@@ -1,8 +1,8 @@
 """KayLion's physics in SI floats: rigid body, rotors, motors, battery, environment and the VN-100 sensor model."""
 
-from plant.errors import ParameterError, PlantError
+from plant.errors import ParameterError, PlantError, ScheduleError, StateError
 
-__all__ = ["ParameterError", "PlantError", "load_vehicle"]
+__all__ = ["ParameterError", "PlantError", "ScheduleError", "StateError", "load_vehicle"]
 
 
 def load_vehicle(path=None):

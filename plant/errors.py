@@ -10,3 +10,11 @@ class ParameterError(PlantError):
 
     The message names the file, the key and the reason.
     """
+
+
+class StateError(PlantError):
+    """A state, input or configuration value handed to the plant has the wrong shape or range."""
+
+
+class ScheduleError(PlantError):
+    """A duty-input schedule (INPUTS.csv) is malformed; the message names the source and row."""

@@ -1,0 +1,208 @@
+"""VN-100 sensor model: what the VectorNav VN-100 would report for the plant's truth.
+
+Outputs (WIRE_FORMATS s1.1, Common group fields and units): TimeStartup (ns), YawPitchRoll
+(degrees), Quaternion (x, y, z, w, scalar last), AngularRate (rad/s), Accel (m/s^2, specific
+force: at rest level it reads about [0, 0, -g] in body NED axes, as VectorNav does), Imu
+(uncompensated accel then gyro), MagPres (magnetometer Gauss x3, temperature C, pressure kPa).
+
+Output rate: the VN-100 divides its 800 Hz IMU rate by an integer RateDivisor (WIRE_FORMATS
+s1.1, [APVN], [FDCL]); the chapter's firmware runs at 40-200 Hz (chapter 11.3), so the rate must
+be 800 / d for d in 4..20. Measurements are taken at whole multiples of the period from power-on
+and emitted `latency_ns` later; the values are the truth at the measurement instant (the latest
+plant step at or before it).
+
+Noise and bias (ESTIMATE, not from a datasheet: the manual was not retrieved): white Gaussian
+noise per sample on every channel; constant gyro and accel biases appear in the uncompensated
+Imu field only (the compensated fields are what the VN-100 reports after its own bias
+calibration). Attitude noise is added to yaw/pitch/roll and the quaternion is built from the
+noisy angles, so the two agree. Earth field: ESTIMATE for Singapore (WMM, about 0.41 G
+horizontal, -0.10 G vertical, declination about 0), fixed in NED and rotated into body axes.
+Pressure: ISA barometric formula at the ground altitude minus z. Randomness only from the
+`numpy.random.Generator` passed in.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from plant.dynamics import quaternion_from_euler, rotation_from_quaternion
+from plant.errors import StateError
+from plant.simulator import PlantState
+
+IMU_RATE_HZ = 800  # VN-100 internal IMU rate, WIRE_FORMATS s1.1 [APVN, FDCL, VNLIB]
+MIN_DIVISOR = 4  # 200 Hz, chapter 11.3 upper rate
+MAX_DIVISOR = 20  # 40 Hz, chapter 11.3 lower rate
+_NS_PER_IMU_TICK = 1_000_000_000 // IMU_RATE_HZ  # 1.25 ms exactly
+
+# draws per sample, in this order: attitude (yaw, pitch, roll), gyro, accel, mag, temp, pressure
+_DRAWS = 14
+
+
+def _vec3(name: str, value: tuple[float, ...]) -> None:
+    if len(value) != 3 or not all(math.isfinite(v) for v in value):
+        raise StateError(f"Vn100Config.{name}: expected 3 finite numbers, got {value!r}")
+
+
+@dataclass(frozen=True)
+class Vn100Config:
+    """Sensor settings. Noise values are 1-sigma per sample; biases are constant."""
+
+    rate_hz: float = 100.0
+    latency_ns: int = 0
+    attitude_noise_deg: float = 0.05
+    gyro_noise_rad_s: float = 1e-3
+    accel_noise_m_s2: float = 1e-2
+    mag_noise_gauss: float = 1e-3
+    temperature_noise_c: float = 0.02
+    pressure_noise_kpa: float = 2e-3
+    gyro_bias_rad_s: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    accel_bias_m_s2: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    earth_field_ned_gauss: tuple[float, float, float] = (0.41, 0.0, -0.10)
+    temperature_c: float = 30.0
+    ground_pressure_kpa: float = 101.325
+    ground_altitude_m: float = 0.0
+    divisor: int = field(init=False)
+
+    def __post_init__(self) -> None:
+        d = IMU_RATE_HZ / self.rate_hz if self.rate_hz > 0 else math.inf
+        divisor = round(d) if math.isfinite(d) else 0
+        if not (MIN_DIVISOR <= divisor <= MAX_DIVISOR and abs(d - divisor) < 1e-9):
+            raise StateError(
+                f"Vn100Config.rate_hz: {self.rate_hz!r} is not 800 Hz / an integer divisor "
+                f"in {MIN_DIVISOR}..{MAX_DIVISOR} (40-200 Hz)"
+            )
+        object.__setattr__(self, "divisor", divisor)
+        if not (isinstance(self.latency_ns, int) and self.latency_ns >= 0):
+            raise StateError(f"Vn100Config.latency_ns: must be an int >= 0, got {self.latency_ns!r}")
+        for name in (
+            "attitude_noise_deg", "gyro_noise_rad_s", "accel_noise_m_s2", "mag_noise_gauss",
+            "temperature_noise_c", "pressure_noise_kpa",
+        ):  # fmt: skip
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v >= 0.0):
+                raise StateError(f"Vn100Config.{name}: must be finite and >= 0, got {v!r}")
+        _vec3("gyro_bias_rad_s", self.gyro_bias_rad_s)
+        _vec3("accel_bias_m_s2", self.accel_bias_m_s2)
+        _vec3("earth_field_ned_gauss", self.earth_field_ned_gauss)
+        if not (self.ground_pressure_kpa > 0.0 and math.isfinite(self.temperature_c)):
+            raise StateError("Vn100Config: ground pressure must be > 0 and temperature finite")
+
+    @property
+    def period_ns(self) -> int:
+        """Output period in ns (divisor x 1.25 ms)."""
+        return self.divisor * _NS_PER_IMU_TICK
+
+
+@dataclass(frozen=True)
+class Vn100Sample:
+    """One VN-100 output: emitted at time_ns, measured at measured_ns (ns since power-on)."""
+
+    time_ns: int
+    measured_ns: int
+    yaw_pitch_roll_deg: tuple[float, float, float]
+    quaternion_xyzw: tuple[float, float, float, float]
+    angular_rate_rad_s: tuple[float, float, float]
+    accel_m_s2: tuple[float, float, float]
+    uncomp_accel_m_s2: tuple[float, float, float]
+    uncomp_gyro_rad_s: tuple[float, float, float]
+    mag_gauss: tuple[float, float, float]
+    temperature_c: float
+    pressure_kpa: float
+
+    def as_vn100_sample(self) -> dict[str, Any]:
+        """The fields under the names the VN-100 codec uses (TimeStartup = measurement time)."""
+        return {
+            "time_startup": self.measured_ns,
+            "yaw_pitch_roll": self.yaw_pitch_roll_deg,
+            "quaternion": self.quaternion_xyzw,
+            "angular_rate": self.angular_rate_rad_s,
+            "accel": self.accel_m_s2,
+            "imu": (*self.uncomp_accel_m_s2, *self.uncomp_gyro_rad_s),
+            "mag_pres": (*self.mag_gauss, self.temperature_c, self.pressure_kpa),
+        }
+
+
+def pressure_kpa(altitude_m: float, ground_pressure_kpa: float) -> float:
+    """ISA troposphere static pressure (kPa) at `altitude_m` above a ground at that pressure."""
+    return ground_pressure_kpa * (1.0 - 2.25577e-5 * altitude_m) ** 5.25588
+
+
+class Vn100Model:
+    """Turns a stream of plant truth into VN-100 samples at the configured rate and latency.
+
+    Call `update(state)` after every plant step (states in time order); it returns the samples
+    whose emission time has been reached, oldest first.
+    """
+
+    def __init__(self, config: Vn100Config, rng: np.random.Generator) -> None:
+        if not isinstance(rng, np.random.Generator):
+            raise StateError("Vn100Model: rng must be a numpy.random.Generator")
+        self.config = config
+        self._rng = rng
+        self._history: deque[PlantState] = deque()
+        self._next_k = 0
+
+    def update(self, state: PlantState) -> list[Vn100Sample]:
+        """Record `state` and return every sample now due (emission time <= state.time_ns)."""
+        hist = self._history
+        if hist and state.time_ns < hist[-1].time_ns:
+            raise StateError("Vn100Model.update: states must come in time order")
+        hist.append(state)
+        cfg = self.config
+        period = cfg.period_ns
+        out: list[Vn100Sample] = []
+        while True:
+            measured = self._next_k * period
+            emit = measured + cfg.latency_ns
+            if emit > state.time_ns:
+                break
+            # latest truth at or before the measurement instant (or the oldest we have)
+            while len(hist) > 1 and hist[1].time_ns <= measured:
+                hist.popleft()
+            out.append(self.measure(hist[0], measured, emit))
+            self._next_k += 1
+        return out
+
+    def measure(self, truth: PlantState, measured_ns: int, emit_ns: int) -> Vn100Sample:
+        """One sample of `truth` (noise drawn from the model's generator)."""
+        cfg = self.config
+        n = self._rng.standard_normal(_DRAWS)
+        phi, theta, psi = truth.euler_rad
+        yaw = math.degrees(psi) + cfg.attitude_noise_deg * n[0]
+        pitch = math.degrees(theta) + cfg.attitude_noise_deg * n[1]
+        roll = math.degrees(phi) + cfg.attitude_noise_deg * n[2]
+        qw, qx, qy, qz = quaternion_from_euler(
+            math.radians(roll), math.radians(pitch), math.radians(yaw)
+        )
+        gyro = tuple(truth.rates_rad_s[i] + cfg.gyro_noise_rad_s * n[3 + i] for i in range(3))
+        accel = tuple(
+            truth.specific_force_m_s2[i] + cfg.accel_noise_m_s2 * n[6 + i] for i in range(3)
+        )
+        rot = rotation_from_quaternion(*truth.quaternion_wxyz)
+        field_body = rot.T @ np.asarray(cfg.earth_field_ned_gauss)
+        mag = tuple(float(field_body[i] + cfg.mag_noise_gauss * n[9 + i]) for i in range(3))
+        temp = cfg.temperature_c + cfg.temperature_noise_c * n[12]
+        altitude = cfg.ground_altitude_m - truth.position_m[2]
+        pres = pressure_kpa(altitude, cfg.ground_pressure_kpa) + cfg.pressure_noise_kpa * n[13]
+        return Vn100Sample(
+            time_ns=emit_ns,
+            measured_ns=measured_ns,
+            yaw_pitch_roll_deg=(float(yaw), float(pitch), float(roll)),
+            quaternion_xyzw=(qx, qy, qz, qw),
+            angular_rate_rad_s=tuple(float(v) for v in gyro),  # type: ignore[arg-type]
+            accel_m_s2=tuple(float(v) for v in accel),  # type: ignore[arg-type]
+            uncomp_accel_m_s2=tuple(
+                float(accel[i] + cfg.accel_bias_m_s2[i]) for i in range(3)
+            ),  # type: ignore[arg-type]
+            uncomp_gyro_rad_s=tuple(
+                float(gyro[i] + cfg.gyro_bias_rad_s[i]) for i in range(3)
+            ),  # type: ignore[arg-type]
+            mag_gauss=mag,  # type: ignore[arg-type]
+            temperature_c=float(temp),
+            pressure_kpa=float(pres),
+        )
