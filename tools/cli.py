@@ -18,6 +18,7 @@ from protocols import ProtocolError
 # The subcommand modules, in the order `kaylion --help` lists them.
 SUBCOMMAND_MODULES = (
     "tools.plant_cmd",
+    "tools.budget_cmd",
 )
 
 # What a user may fix by editing an input: one clear line and this exit code.

@@ -4,9 +4,12 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from firmware_model.cycles import default_costs
 from firmware_model.esc_attiny13a import ISR_BUDGET_CYCLES, SRAM_BYTES, Attiny13aEsc, EscInputError
 
 PERIOD_NS = 2_048_000  # 8 MHz / (64 * 256)
+COSTS = default_costs()
+ESC_PWM_PERIOD_NS = 256 * 8 * 1_000_000_000 // 9_400_000 + 1  # slowest RC clock in the test
 
 
 def _drive(esc, t0, ocrs):
@@ -22,7 +25,7 @@ def _drive(esc, t0, ocrs):
     return t
 
 
-@settings(max_examples=30, deadline=None)
+@settings(max_examples=60, deadline=None)
 @given(st.integers(0, 254), st.integers(0, 254), st.integers(9_400_000, 9_800_000))
 def test_duty_follows_within_one_period(a, b, f_cpu):
     esc = Attiny13aEsc(f_cpu_hz=f_cpu)  # RC oscillator off nominal: the ratio still holds
@@ -34,7 +37,17 @@ def test_duty_follows_within_one_period(a, b, f_cpu):
     assert esc.ocr0a == b
     if a != b and b != 0:
         ev = [e for e in esc.take_duty_events() if e[0] >= t_change]
-        assert ev and ev[0][1] == b and ev[0][0] - t_change <= PERIOD_NS
+        # The ESC can only know the new duty when the first new pulse has ended; its pin-change
+        # ISR and the duty division then run, and OCR0A is written at the next Timer0
+        # overflow: one ESC PWM period (256 ticks) at most after that.
+        # From off (a == 0 is a one-count spike the ESC reads as "no command") it must first
+        # re-acquire the period: the documented first-output latency of two rising edges.
+        pulses = 1 if a != 0 else 2
+        pulse_end = t_change + (pulses - 1) * PERIOD_NS + (b + 1) * 8000
+        assert ev and ev[0][1] == b
+        compute_ns = (COSTS.cycles("pin_change_isr") + COSTS.cycles("esc_duty_update")) \
+            * 1_000_000_000 // f_cpu + 1
+        assert ev[0][0] <= pulse_end + compute_ns + ESC_PWM_PERIOD_NS
 
 
 def test_full_on_and_loss_timeout():

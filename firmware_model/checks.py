@@ -1,0 +1,146 @@
+"""The flight firmware's "decode and check" task: arming, disarming and failsafe.
+
+What it models: task (3) of the chapter's list (SEED_FACTS "decode and check the data"). The
+chapter gives no arming or failsafe rules; these follow the usual hobby conventions, with
+MultiWii's failsafe shape (WIRE_FORMATS §3 [MW]: level and a fixed throttle first, disarm
+later) [UNCONFIRMED for the KayLion firmware]:
+- Arm: disarmed, PPM and IMU both healthy, throttle below `arm_throttle_low_us` and rudder above
+  `arm_rudder_right_us`, held continuously for `arm_hold_ms` (default 1 s).
+- Disarm: throttle low and rudder below `arm_rudder_left_us`, held for `arm_hold_ms`.
+- PPM lost while armed (ppm_decoder's loss timeout, default 100 ms): FAILSAFE: the control law
+  holds the attitude level and heading, with the throttle fixed at `failsafe_throttle_us` (a
+  slow descent [UNCONFIRMED: depends on hover throttle]); after `failsafe_disarm_ms` (default
+  10 s) in failsafe the vehicle disarms. A valid PPM frame before that returns control to the
+  pilot.
+- IMU lost (no good packet for `imu_timeout_ms`, default 50 ms = 10 packets at 200 Hz): motors
+  off at once (disarm); arming is refused until packets return.
+Times are the firmware clock: u32 Timer1 ticks (1 us at 8 MHz, /8), differences mod 2**32.
+"""
+
+from __future__ import annotations
+
+from firmware_model.cycles import CostTable
+from firmware_model.settings import FirmwareSettings
+
+__all__ = ["DISARMED", "ARMED", "FAILSAFE", "FlightChecks", "FLAG_BITS"]
+
+DISARMED = 0
+ARMED = 1
+FAILSAFE = 2
+STATE_NAMES = {DISARMED: "disarmed", ARMED: "armed", FAILSAFE: "failsafe"}
+
+# Log record `flags` byte (u8), bit positions.
+FLAG_BITS: dict[str, int] = {
+    "armed": 0,  # motors enabled (armed or failsafe)
+    "failsafe": 1,  # PPM lost while armed: level + fixed throttle
+    "ppm_lost": 2,
+    "imu_lost": 3,
+    "log_dropped": 4,  # at least one log record was dropped since the previous logged one
+    "late": 5,  # this tick started late (the previous one overran)
+}
+
+_U32 = 0xFFFFFFFF
+
+
+class FlightChecks:
+    """Arming / failsafe state machine; `update` once per loop tick."""
+
+    def __init__(self, settings: FirmwareSettings, costs: CostTable) -> None:
+        s = settings
+        self.hold_ticks = s.ms_to_timer1_ticks(s.arm_hold_ms)
+        self.failsafe_disarm_ticks = s.ms_to_timer1_ticks(s.failsafe_disarm_ms)
+        self.imu_timeout_ticks = s.ms_to_timer1_ticks(s.imu_timeout_ms)
+        self.thr_low = s.arm_throttle_low_us
+        self.rud_right = s.arm_rudder_right_us
+        self.rud_left = s.arm_rudder_left_us
+        self.failsafe_throttle_us = s.failsafe_throttle_us
+        c = costs.cycles
+        self.update_cycles = (
+            c("call_ret") + 12 * c("ld_st_byte") + 4 * c("cmp16") + 3 * c("cmp32")
+            + 3 * c("add32") + 8 * c("branch")
+        )
+        self.reset()
+
+    def reset(self) -> None:
+        """Power-on: disarmed, no gesture in progress."""
+        self.state = DISARMED
+        self.gesture = 0  # +1 arming gesture held, -1 disarming gesture held, 0 none
+        self.gesture_since = 0
+        self.failsafe_since = 0
+        self.last_imu_ticks = 0
+        self.imu_lost = True
+        self.arms = 0
+        self.disarms = 0
+        self.failsafes = 0
+        self.failsafe_disarms = 0
+        self.imu_cutoffs = 0
+
+    @property
+    def motors_enabled(self) -> bool:
+        """True when the mixer's output reaches the ESCs (armed or failsafe)."""
+        return self.state != DISARMED
+
+    def imu_packet(self, now_ticks: int) -> None:
+        """A good IMU packet was received at `now_ticks`."""
+        self.last_imu_ticks = now_ticks
+        self.imu_lost = False
+
+    def update(self, now_ticks: int, ppm_lost: bool, thr_us: int, rud_us: int) -> int:
+        """One check step; returns its cycles. State in `state`, `imu_lost`."""
+        if (now_ticks - self.last_imu_ticks) & _U32 > self.imu_timeout_ticks:
+            self.imu_lost = True
+        if self.imu_lost:
+            if self.state != DISARMED:
+                self.state = DISARMED
+                self.imu_cutoffs += 1
+                self.disarms += 1
+            self.gesture = 0
+            return self.update_cycles
+        state = self.state
+        if state == FAILSAFE:
+            if not ppm_lost:
+                self.state = ARMED
+            elif (now_ticks - self.failsafe_since) & _U32 >= self.failsafe_disarm_ticks:
+                self.state = DISARMED
+                self.failsafe_disarms += 1
+                self.disarms += 1
+            self.gesture = 0
+            return self.update_cycles
+        if ppm_lost:
+            if state == ARMED:
+                self.state = FAILSAFE
+                self.failsafe_since = now_ticks
+                self.failsafes += 1
+            self.gesture = 0
+            return self.update_cycles
+        gesture = 0
+        if thr_us < self.thr_low:
+            if state == DISARMED and rud_us > self.rud_right:
+                gesture = 1
+            elif state == ARMED and rud_us < self.rud_left:
+                gesture = -1
+        if gesture != self.gesture:
+            self.gesture = gesture
+            self.gesture_since = now_ticks
+        elif gesture and (now_ticks - self.gesture_since) & _U32 >= self.hold_ticks:
+            if gesture == 1:
+                self.state = ARMED
+                self.arms += 1
+            else:
+                self.state = DISARMED
+                self.disarms += 1
+            self.gesture = 0
+        return self.update_cycles
+
+    def flags(self, ppm_lost: bool) -> int:
+        """The state bits of the log `flags` byte (armed, failsafe, ppm_lost, imu_lost)."""
+        f = 0
+        if self.state != DISARMED:
+            f |= 1 << FLAG_BITS["armed"]
+        if self.state == FAILSAFE:
+            f |= 1 << FLAG_BITS["failsafe"]
+        if ppm_lost:
+            f |= 1 << FLAG_BITS["ppm_lost"]
+        if self.imu_lost:
+            f |= 1 << FLAG_BITS["imu_lost"]
+        return f

@@ -1,0 +1,804 @@
+"""The KayLion flight firmware on the ATmega328P: main loop, ISRs and peripherals over time.
+
+What it models: the chapter's flight CPU (SEED_FACTS, section 11.3): a main loop at up to
+200 Hz doing, in the chapter's order, (1) IMU receive (`vn100_rx`), (2) PPM (`ppm_decoder`),
+(3) checks (`checks`), (4) control (the core engineer's `setpoints`, `pid`, `mixer`),
+(5) PWM out (OCR writes to Timer0/Timer2, `timers`), (6) logging (`logger`), while the USART RX,
+USART UDRE, Timer1 capture and (timer pacing) Timer1 compare ISRs preempt it (`interrupts`).
+
+Time (DESIGN.md "Time"): firmware time is an integer count of CPU cycles; inputs and outputs
+carry integer ns since power-on. An input event at t_ns is seen by the chip at the first cycle
+at or after t_ns; an output at cycle c leaves at c * 1e9 // F_CPU ns (exact at 8 MHz).
+
+How the CPU is advanced: the main program runs a script of work segments (cycles per task);
+any ISR whose request falls inside a segment preempts it (one ISR at a time, lowest vector
+first, one main instruction between ISRs), so a segment ends later by the ISR cycles it
+suffered. Task logic is evaluated when its tick starts, from the inputs the chip has at that
+moment (the RX ring, the last PPM frame); its hardware effects happen when its segment ends:
+the OCR writes at the end of the "pwm" segment (effective at the next PWM BOTTOM), the log
+record into the TX ring at the end of the "log" segment. A tick that runs long makes the next
+one late, exactly as on the chip (`ticks` records start, lateness and cycles per task).
+
+Pacing (setting `pacing`):
+- "imu": the idle loop polls the RX ring and parses bytes as they come (those cycles hide in
+  the gaps between bytes; only the backlog beyond the elapsed idle time delays anything); a tick
+  starts when a good packet completes. With no packet for `imu_watchdog_periods` loop periods a
+  tick runs anyway, so the checks can cut the motors on IMU loss.
+- "timer": TIMER1_COMPA fires every loop period (OCR1A += period) and sets a flag; the tick
+  parses whatever the ring holds. A flag set again before the loop took it is a missed tick.
+
+Boot: the log header line is written with blocking Serial.print before the loop starts (the
+CPU waits for TX ring room), then the loop runs.
+
+The firmware has no battery sense: the mixer's mV commands become PWM compare counts through
+the nominal battery voltage setting (`battery_nominal_mv`), in firmware_model/mixer.py only.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from collections.abc import Callable, Iterable
+from dataclasses import dataclass
+from math import gcd
+
+from firmware_model.checks import FLAG_BITS, FlightChecks
+from firmware_model.cycles import CostTable, CycleMeter, default_costs
+from firmware_model.errors import FirmwareModelError
+from firmware_model.interrupts import VECTORS, InterruptController
+from firmware_model.logger import FlightLogger
+from firmware_model.mixer import MIX_OPS, MixerConfig, mix
+from firmware_model.pid import PidAxis, PidLimits, gains_from_decimal
+from firmware_model.ppm_decoder import PpmDecoder
+from firmware_model.setpoints import SetpointConfig, StickMapper
+from firmware_model.settings import FirmwareSettings
+from firmware_model.timers import PwmOutputs, Timer1Capture
+from firmware_model.usart import RX_FIFO_DEPTH, Usart0, usart_setting_for
+from firmware_model.vn100_rx import ImuSample, Vn100AsciiReceiver, Vn100BinaryReceiver
+
+__all__ = ["FlightFirmware", "FirmwareOutputs", "TickRecord", "TASKS", "FirmwareInputError"]
+
+TASKS: tuple[str, ...] = ("imu", "ppm", "checks", "control", "pwm", "log")
+_INF = 1 << 62
+_U32 = 0xFFFFFFFF
+_V_CAPT = VECTORS["TIMER1_CAPT"]
+_V_COMPA = VECTORS["TIMER1_COMPA"]
+_V_RX = VECTORS["USART_RX"]
+_V_UDRE = VECTORS["USART_UDRE"]
+
+# Stick -> setpoint mapping per loop (setpoints.StickMapper.update), avr-gcc -Os shape
+# [estimate]: 4 channels clamped and deadbanded (cmp16/branch), 3 Q16 multiplies, the yaw
+# accumulator (add32, wrap cmp32) and the stores.
+SETPOINT_OPS: dict[str, int] = {
+    "ld_st_byte": 8 + 8, "cmp16": 4 * 4, "branch": 4 * 4 + 2, "add16": 4 * 2,
+    "mul_s32_s32_s32": 4, "add32": 4 + 2, "cmp32": 2 + 3, "alu8": 12, "call_ret": 1,
+}
+# Writing four OCRs (STS each) from the mixer's compare values, plus the call.
+PWM_OPS: dict[str, int] = {"ld_st_byte": 8, "call_ret": 1}
+# TIMER1_COMPA (timer pacing): OCR1A += period (16-bit read-modify-write), set the tick flag.
+COMPA_OPS: dict[str, int] = {"isr_entry_exit": 1, "ld_st_byte": 4 + 1, "add16": 1, "alu8": 1}
+# Main-loop overhead per tick: the loop's own calls and the firmware clock read (TCNT1 and
+# the software 32-bit extension).
+LOOP_OPS: dict[str, int] = {"call_ret": 2, "ld_st_byte": 8, "add32": 1, "cmp16": 1, "branch": 2}
+
+
+class FirmwareInputError(FirmwareModelError):
+    """An input event the chip cannot have seen (time going backwards, bad byte or level)."""
+
+
+@dataclass(frozen=True)
+class FirmwareOutputs:
+    """What left the chip in one run_until window.
+
+    tx: (t_ns, byte) at each byte's stop-bit end on the TX line (to the OpenLog);
+    pwm: (t_ns, channel, ocr) when a new compare value takes effect (channel 0..3 = motor 1..4,
+    OC0A, OC0B, OC2A, OC2B); ticks: loop ticks that completed in the window.
+    """
+
+    tx: list[tuple[int, int]]
+    pwm: list[tuple[int, int, int]]
+    ticks: int
+
+
+@dataclass(frozen=True, slots=True)
+class TickRecord:
+    """One loop tick: start/end cycles, lateness (cycles after its trigger), cycles per task,
+    ISR cycles inside the tick window, and whether it had a new IMU packet."""
+
+    start_cycle: int
+    end_cycle: int
+    late_cycles: int
+    imu: int
+    ppm: int
+    checks: int
+    control: int
+    pwm: int
+    log: int
+    isr: int
+    new_imu: bool
+
+    @property
+    def work_cycles(self) -> int:
+        """Main-loop cycles of the tick (sum over TASKS)."""
+        return self.imu + self.ppm + self.checks + self.control + self.pwm + self.log
+
+
+class FlightFirmware:
+    """The flight firmware model driven by timestamped wire events (see module docstring)."""
+
+    def __init__(self, settings: FirmwareSettings | None = None, costs: CostTable | None = None):
+        s = settings if settings is not None else FirmwareSettings.load()
+        self.settings = s
+        self.costs = costs if costs is not None else default_costs()
+        self.meter = CycleMeter(self.costs)
+        c = self.costs.cycles
+        f = s.f_cpu_hz
+        g = gcd(f, 1_000_000_000)
+        self._ns_num, self._ns_den = f // g, 1_000_000_000 // g  # cycles = ns * num / den
+
+        self.usart = Usart0(usart_setting_for(f, s.baud), s.rx_buffer_bytes, s.tx_buffer_bytes)
+        self.timer1 = Timer1Capture(f, s.timer1_prescaler, s.ppm_capture_edge == "rising")
+        self.pwm_timers = PwmOutputs(f, s.pwm_prescaler)
+        self.interrupts = InterruptController()
+        self.ppm = PpmDecoder(
+            f_cpu_hz=f, timer1_prescaler=s.timer1_prescaler, channels=s.ppm_channels,
+            sync_gap_us=s.ppm_sync_gap_us, min_pulse_us=s.ppm_min_pulse_us,
+            max_pulse_us=s.ppm_max_pulse_us, loss_timeout_ms=s.ppm_loss_timeout_ms,
+            costs=self.costs,
+        )
+        if s.imu_format == "binary":
+            self.imu_rx: Vn100BinaryReceiver | Vn100AsciiReceiver = Vn100BinaryReceiver(
+                s.imu_groups, s.imu_fields, self.costs)
+        else:
+            self.imu_rx = Vn100AsciiReceiver(self.costs)
+        self.checks = FlightChecks(s, self.costs)
+        self.logger = FlightLogger(s.log_layout, s.log_form, s.log_decimation, self.costs)
+        self.mapper_config = SetpointConfig(
+            max_angle_cdeg=s.max_angle_cdeg, deadband_us=s.deadband_us,
+            max_yaw_rate_cdeg_s=s.max_yaw_rate_cdeg_s, loop_hz=s.loop_hz,
+            throttle_max_mv=s.battery_nominal_mv,
+        )
+        self.mixer_config = MixerConfig(s.battery_nominal_mv)
+        self._pid_gains = {
+            axis: gains_from_decimal(*s.gains(axis), loop_hz=s.loop_hz)
+            for axis in ("roll", "pitch", "yaw")
+        }
+        self._chan_index = {name: i for i, name in enumerate(s.channel_map)}
+
+        # cached kernel totals (cycles), from the cost table
+        self._rx_isr = c("uart_rx_isr")
+        self._udre_isr = c("uart_udre_isr")
+        self._compa_isr = self.costs.total(COMPA_OPS)
+        self._setpoint_cycles = self.costs.total(SETPOINT_OPS)
+        self._mix_cycles = self.costs.total(MIX_OPS)
+        self._pwm_cycles = self.costs.total(PWM_OPS)
+        self._loop_cycles = self.costs.total(LOOP_OPS)
+        self.period_cycles = s.loop_period_cycles
+        self._compa_period = s.timer1_ticks_per_loop * s.timer1_prescaler
+        self._watchdog_cycles = s.imu_watchdog_periods * self.period_cycles
+        self.reset()
+
+    # ------------------------------------------------------------------------------ state
+
+    def reset(self) -> None:
+        """Power-on reset: every peripheral and task to its initial state, time 0."""
+        self.usart.reset()
+        self.timer1.reset()
+        self.pwm_timers.reset()
+        self.interrupts.reset()
+        self.ppm.reset()
+        self.imu_rx.reset()
+        self.checks.reset()
+        self.logger.reset()
+        self.meter.reset()
+        lim = self.settings
+        self.pids = {
+            axis: PidAxis(self._pid_gains[axis],
+                          PidLimits(lim.pid_i_limit_mv, lim.pid_out_limit_mv, axis == "yaw"),
+                          None)
+            for axis in ("roll", "pitch", "yaw")
+        }
+        self.mapper = StickMapper(self.mapper_config)
+        self.now = 0  # CPU cycle the model has reached
+        self._input_floor = 0  # inputs before this cycle are in the simulated past
+        self._rx_t: list[int] = []
+        self._rx_b = bytearray()
+        self._rx_i = 0
+        self._cap_t: list[int] = []
+        self._cap_v: list[int] = []
+        self._cap_i = 0
+        self.capture_overwrites = 0
+        self._compa_next = self._compa_period if self.settings.pacing == "timer" else _INF
+        self._flag = False
+        self._flag_cycle = 0
+        self.missed_ticks = 0
+        self._isr_end = 0
+        self._script: deque[list] = deque()
+        self._tx_out: deque[tuple[int, int]] = deque()
+        self._pwm_out: deque[tuple[int, int, int]] = deque()
+        self._boot_pending = self.logger.header
+        self.booted_cycle: int | None = None
+        self._last_tick_start = 0
+        self._idle_since = 0
+        self._pending_imu_cycles = 0
+        self.imu: ImuSample | None = None
+        self.ticks: list[tuple] = []
+        self._ticks_done = 0
+        self._cur: list | None = None
+        self._armed_prev = False
+        self._late_prev = False
+        self.compare = (0, 0, 0, 0)
+        self.u = (0, 0, 0)
+        self.ticks_late = 0
+        self.overruns = 0
+        self.boot_cycles = 0
+
+    # ------------------------------------------------------------------------------ inputs
+
+    def _to_cycle(self, t_ns: int) -> int:
+        """First cycle at or after t_ns."""
+        return -((-t_ns * self._ns_num) // self._ns_den)
+
+    def _to_ns(self, cycle: int) -> int:
+        return cycle * self._ns_den // self._ns_num
+
+    def uart_rx(self, t_ns: int, byte: int) -> None:
+        """A byte whose stop bit completes at t_ns on the RX line (from the VN-100)."""
+        if not 0 <= byte <= 0xFF:
+            raise FirmwareInputError(f"uart_rx: byte must be 0..255, got {byte!r}")
+        cyc = self._to_cycle(t_ns)
+        last = self._rx_t[-1] if len(self._rx_t) > self._rx_i else self._input_floor
+        if cyc < last:
+            raise FirmwareInputError(f"uart_rx: t_ns {t_ns} is before an earlier input or the "
+                                     "simulated time")
+        self._rx_t.append(cyc)
+        self._rx_b.append(byte)
+
+    def uart_rx_bytes(self, events: Iterable[tuple[int, int]]) -> None:
+        """Many uart_rx events, in time order."""
+        conv = self._to_cycle
+        times = []
+        data = bytearray()
+        for t_ns, byte in events:
+            times.append(conv(t_ns))
+            data.append(byte)
+        if not times:
+            return
+        last = self._rx_t[-1] if len(self._rx_t) > self._rx_i else self._input_floor
+        if times[0] < last or any(b < a for a, b in zip(times, times[1:], strict=False)):
+            raise FirmwareInputError("uart_rx_bytes: times must not decrease or be in the past")
+        self._rx_t.extend(times)
+        self._rx_b += data
+
+    def ppm_edge(self, t_ns: int, level: int) -> None:
+        """The ICP1 pin (PPM from the receiver) takes `level` at t_ns."""
+        if level not in (0, 1):
+            raise FirmwareInputError(f"ppm_edge: level must be 0 or 1, got {level!r}")
+        cyc = self._to_cycle(t_ns)
+        last = self._cap_t[-1] if len(self._cap_t) > self._cap_i else self._input_floor
+        if cyc < last:
+            raise FirmwareInputError(f"ppm_edge: t_ns {t_ns} is in the past")
+        icr = self.timer1.edge(cyc, level)
+        if icr is not None:
+            self._cap_t.append(cyc + (4 if self.timer1.noise_canceler else 0))
+            self._cap_v.append(icr)
+
+    # ------------------------------------------------------------------------------ ISRs
+
+    def _earliest_request(self) -> int:
+        r = self._rx_t[self._rx_i] if self._rx_i < len(self._rx_t) else _INF
+        if self._cap_i < len(self._cap_t) and self._cap_t[self._cap_i] < r:
+            r = self._cap_t[self._cap_i]
+        u = self.usart.udre_request()
+        if u is not None and u < r:
+            r = u
+        if self._compa_next < r:
+            r = self._compa_next
+        return r
+
+    def _service_one(self) -> int:
+        """Run the ISR the CPU takes next; returns its end cycle."""
+        ic = self.interrupts
+        reqs = []
+        kinds = []
+        if self._rx_i < len(self._rx_t):
+            reqs.append((self._rx_t[self._rx_i], _V_RX))
+            kinds.append(0)
+        if self._cap_i < len(self._cap_t):
+            reqs.append((self._cap_t[self._cap_i], _V_CAPT))
+            kinds.append(1)
+        u = self.usart.udre_request()
+        if u is not None:
+            reqs.append((u, _V_UDRE))
+            kinds.append(2)
+        if self._compa_next < _INF:
+            reqs.append((self._compa_next, _V_COMPA))
+            kinds.append(3)
+        idx = ic.choose(reqs, ic.busy_until) if len(reqs) > 1 else 0
+        req = reqs[idx][0]
+        kind = kinds[idx]
+        start = ic.next_start(req)
+        if kind == 0:
+            return self._rx_service(start)
+        if kind == 1:
+            i = self._cap_i
+            # a second capture before the ISR read ICR1 overwrites the first
+            while i + 1 < len(self._cap_t) and self._cap_t[i + 1] <= start:
+                i += 1
+                self.capture_overwrites += 1
+            self._cap_i = i + 1
+            cost = self.ppm.capture(self._cap_v[i])
+            end = ic.service(self._cap_t[i], _V_CAPT, cost)
+            self._trim_captures()
+        elif kind == 2:
+            end = ic.service(req, _V_UDRE, self._udre_isr)
+            done, byte = self.usart.udre_isr(end)
+            self._tx_out.append((done, byte))
+        else:
+            end = ic.service(req, _V_COMPA, self._compa_isr)
+            self._compa_next += self._compa_period
+            if self._flag:
+                self.missed_ticks += 1
+            else:
+                self._flag = True
+                self._flag_cycle = end
+        self._isr_end = end
+        return end
+
+    def _rx_service(self, start: int) -> int:
+        i = self._rx_i
+        rx_t = self._rx_t
+        # bytes completing while the 2-byte FIFO is full are lost (DOR0)
+        j = i + RX_FIFO_DEPTH
+        if j < len(rx_t) and rx_t[j] <= start:
+            k = j
+            while k < len(rx_t) and rx_t[k] <= start:
+                k += 1
+            self.usart.rx_dor += k - j
+            del rx_t[j:k]
+            del self._rx_b[j:k]
+        end = self.interrupts.service(rx_t[i], _V_RX, self._rx_isr)
+        self.usart.rx_isr_put(self._rx_b[i], end)
+        self._rx_i = i + 1
+        if self._rx_i > 4096:
+            del rx_t[:self._rx_i]
+            del self._rx_b[:self._rx_i]
+            self._rx_i = 0
+        self._isr_end = end
+        return end
+
+    def _trim_captures(self) -> None:
+        if self._cap_i > 1024:
+            del self._cap_t[:self._cap_i]
+            del self._cap_v[:self._cap_i]
+            self._cap_i = 0
+
+    def _service_until(
+        self, stop: int, done: Callable[[], bool] | None = None, want: int | None = None
+    ) -> bool:
+        """Idle main loop: run ISRs that start before `stop`. True as soon as `done()` holds or
+        the RX ring holds `want` bytes (self.now = the end of the ISR that made it so), else
+        False with self.now = stop."""
+        ic = self.interrupts
+        ring = self.usart.rx_ring
+        while True:
+            if self._fast_rx_tx(stop, self._others_next(), want, done):
+                return True
+            r = self._earliest_request()
+            start = r if r > ic.busy_until else ic.busy_until
+            if start >= stop:
+                if self.now < stop:
+                    self.now = stop
+                return False
+            self.now = self._service_one()
+            if want is not None and len(ring) >= want:
+                return True
+            if done is not None and done():
+                return True
+
+    def _fast_rx_tx(
+        self, stop: int, others: int, want: int | None, done: Callable[[], bool] | None
+    ) -> bool:
+        """USART_RX and USART_UDRE ISRs, serialised exactly as `_service_one` would (RX wins
+        ties: lower vector), in one tight loop until another source's request (`others`) or
+        `stop`. True when `want` / `done()` is met."""
+        ic = self.interrupts
+        usart = self.usart
+        rx_t = self._rx_t
+        rx_b = self._rx_b
+        i = self._rx_i
+        n = len(rx_t)
+        ring = usart.rx_ring
+        ring_times = usart.rx_ring_times
+        rx_cap = usart.rx_size - 1
+        txr = usart.tx_ring
+        txt = usart.tx_ring_times
+        busy = ic.busy_until
+        rx_cost = self._rx_isr
+        ud_cost = self._udre_isr
+        bc = usart.byte_cycles
+        shift_end = usart.shift_end
+        udr_empty = usart.udr_empty_at
+        tx_out = self._tx_out
+        rx_runs = rx_lat = rx_max = ud_runs = ud_lat = ud_max = 0
+        put = drops = 0
+        end = -1
+        hit = False
+        entry = 7  # response 4 + JMP 3
+        want_n = want if want is not None else _INF
+        while True:
+            r_rx = rx_t[i] if i < n else _INF
+            if txr:
+                t0 = txt[0]
+                r_ud = t0 if t0 > udr_empty else udr_empty
+            else:
+                r_ud = _INF
+            r = r_rx if r_rx < r_ud else r_ud
+            if r >= others:
+                break
+            start = r if r > busy else busy
+            if start >= stop:
+                break
+            if r_rx <= start:
+                j = i + RX_FIFO_DEPTH
+                if j < n and rx_t[j] <= start:
+                    k = j
+                    while k < n and rx_t[k] <= start:
+                        k += 1
+                    usart.rx_dor += k - j
+                    del rx_t[j:k]
+                    del rx_b[j:k]
+                    n = len(rx_t)
+                end = start + rx_cost
+                lat = start - r_rx + entry
+                rx_runs += 1
+                rx_lat += lat
+                if lat > rx_max:
+                    rx_max = lat
+                if len(ring) < rx_cap:
+                    ring.append(rx_b[i])
+                    ring_times.append(end)
+                    put += 1
+                else:
+                    drops += 1
+                i += 1
+            else:
+                end = start + ud_cost
+                lat = start - r_ud + entry
+                ud_runs += 1
+                ud_lat += lat
+                if lat > ud_max:
+                    ud_max = lat
+                byte = txr[0]
+                del txr[0]
+                del txt[0]
+                s0 = end if end > shift_end else shift_end
+                shift_end = s0 + bc
+                udr_empty = s0
+                tx_out.append((shift_end, byte))
+            busy = end + 1
+            if len(ring) >= want_n:
+                hit = True
+                break
+            if done is not None:
+                usart.shift_end = shift_end
+                usart.udr_empty_at = udr_empty
+                if done():
+                    hit = True
+                    break
+        if end >= 0:
+            self.now = end
+            self._isr_end = end
+            ic.busy_until = busy
+        usart.shift_end = shift_end
+        usart.udr_empty_at = udr_empty
+        usart.rx_bytes += put
+        usart.rx_ring_drops += drops
+        usart.tx_bytes += ud_runs
+        if rx_runs:
+            ic.account(_V_RX, rx_runs, rx_runs * rx_cost, rx_max, rx_lat)
+        if ud_runs:
+            ic.account(_V_UDRE, ud_runs, ud_runs * ud_cost, ud_max, ud_lat)
+        if i > 4096:
+            del rx_t[:i]
+            del rx_b[:i]
+            i = 0
+        self._rx_i = i
+        return hit
+
+    def _others_next(self) -> int:
+        """Earliest request of the sources other than USART RX/UDRE."""
+        r = self._cap_t[self._cap_i] if self._cap_i < len(self._cap_t) else _INF
+        return self._compa_next if self._compa_next < r else r
+
+    def _work(self, w: int, limit: int) -> int:
+        """Main program needs `w` cycles from self.now; ISRs preempt. Returns the cycles still
+        left when `limit` is reached (0 when done; self.now = the finishing cycle)."""
+        ic = self.interrupts
+        t = self.now if self.now > self._isr_end else self._isr_end
+        while True:
+            r = self._earliest_request()
+            nxt = r if r > ic.busy_until else ic.busy_until
+            if nxt >= t + w:
+                if t + w > limit:
+                    if limit > t:
+                        w -= limit - t
+                        t = limit
+                    self.now = t
+                    return w
+                self.now = t + w
+                return 0
+            if nxt >= limit:
+                if limit > t:
+                    w -= limit - t
+                    t = limit
+                self.now = t
+                return w
+            if nxt > t:
+                w -= nxt - t
+            t = self._service_one()
+
+    # ------------------------------------------------------------------------------ main
+
+    def run_until(self, t_ns: int) -> FirmwareOutputs:
+        """Advance the CPU to t_ns; return the UART TX bytes, PWM updates and ticks of the window.
+
+        Inputs up to t_ns must have been given first; later inputs may not precede t_ns.
+        """
+        limit = self._to_ns_cycle_floor(t_ns)
+        if limit < self.now:
+            limit = self.now
+        ticks_before = self._ticks_done
+        while True:
+            if self._script:
+                if not self._run_script(limit):
+                    break
+                continue
+            if not self._idle_step(limit):
+                break
+        self._input_floor = limit
+        tx = []
+        out = self._tx_out
+        num, den = self._ns_num, self._ns_den
+        while out and out[0][0] * den // num <= t_ns:
+            c, b = out.popleft()
+            tx.append((c * den // num, b))
+        pwm = []
+        pout = self._pwm_out
+        while pout and pout[0][0] * den // num <= t_ns:
+            c, ch, ocr = pout.popleft()
+            pwm.append((c * den // num, ch, ocr))
+        self.meter.task = "isr"
+        isr_new = self.interrupts.isr_cycles - self.meter.by_task.get("isr", 0)
+        if isr_new > 0:
+            self.meter.charge_cycles(isr_new)
+        return FirmwareOutputs(tx, pwm, self._ticks_done - ticks_before)
+
+    def _to_ns_cycle_floor(self, t_ns: int) -> int:
+        return (t_ns * self._ns_num) // self._ns_den
+
+    def _run_script(self, limit: int) -> bool:
+        script = self._script
+        while script:
+            seg = script[0]
+            left = self._work(seg[0], limit)
+            if left:
+                seg[0] = left
+                return False
+            script.popleft()
+            if seg[1] is not None:
+                seg[1](*seg[2])
+        return True
+
+    def _idle_step(self, limit: int) -> bool:
+        """Idle main loop: decide the next script. False when `limit` is reached first."""
+        if self._boot_pending:
+            return self._boot_step(limit)
+        if self.settings.pacing == "timer":
+            if not self._flag:
+                if not self._service_until(limit, lambda: self._flag):
+                    return False
+            self._flag = False
+            late = self.now - self._flag_cycle
+            self._start_tick(late if late > 0 else 0, None, timer=True)
+            return True
+        usart = self.usart
+        rx = self.imu_rx
+        deadline = self._last_tick_start + self._watchdog_cycles
+        want = min(rx.needed(), usart.rx_capacity)
+        if len(usart.rx_ring) < want:
+            stop = deadline if deadline < limit else limit
+            if not self._service_until(stop, want=want):
+                if deadline <= limit and self.now >= deadline:
+                    self._start_tick(0, None, timer=False)
+                    return True
+                return False
+        data, times = usart.rx_take()
+        cycles, samples, consumed = rx.feed(data, stop_after_packet=True)
+        if consumed < len(data):
+            usart.rx_unread(data[consumed:], times[consumed:])
+        self._pending_imu_cycles += cycles
+        last_put = times[consumed - 1] if consumed else self.now
+        late = self.now - last_put if self.now > last_put else 0
+        first_put = times[0] if times else self.now
+        hidden = last_put - (first_put if first_put > self._idle_since else self._idle_since)
+        visible = cycles - hidden if cycles - hidden > 0 else 0
+        if samples:
+            tail = rx.finalize_cycles if hasattr(rx, "finalize_cycles") else 0
+            if visible < tail:
+                visible = tail
+            self._script.append([visible, self._start_tick, (late, samples[-1], False)])
+        else:
+            self._idle_since = self.now
+            if visible:
+                self._script.append([visible, None, ()])
+        return True
+
+    def _boot_step(self, limit: int) -> bool:
+        usart = self.usart
+        data = self._boot_pending
+        n = usart.tx_enqueue(data, self.now)
+        if n:
+            self._boot_pending = data[n:]
+            cost = n * self.logger.write_cycles
+            self.boot_cycles += cost
+            self.meter.task = "boot"
+            self.meter.charge_cycles(cost)
+            self._script.append([cost, None, ()])
+            if not self._boot_pending:
+                self._script.append([0, self._boot_done, ()])
+            return True
+        if not self._service_until(limit, lambda: usart.tx_free() > 0):
+            return False
+        return True
+
+    def _boot_done(self) -> None:
+        self.booted_cycle = self.now
+        self._last_tick_start = self.now
+        self._idle_since = self.now
+        # bytes that piled up during boot are stale; the parser sees them as they are
+        if self.settings.pacing == "timer":
+            self._flag = False
+
+    # ------------------------------------------------------------------------------ a tick
+
+    def _start_tick(self, late: int, sample: ImuSample | None, timer: bool) -> None:
+        """Run the six tasks' logic for a tick starting now (`late` cycles after its trigger)
+        and queue their work segments."""
+        s = self.settings
+        start = self.now
+        self._last_tick_start = start
+        now_ticks = (start // s.timer1_prescaler) & _U32
+        isr_at_start = self.interrupts.isr_cycles
+
+        # (1) IMU
+        if timer:
+            data, _times = self.usart.rx_take()
+            imu_cycles, samples, _ = self.imu_rx.feed(data)
+            if samples:
+                sample = samples[-1]
+        else:
+            imu_cycles = self._pending_imu_cycles
+        self._pending_imu_cycles = 0
+        imu_cycles += self._loop_cycles
+        if sample is not None:
+            self.imu = sample
+            self.checks.imu_packet(now_ticks)
+        # (2) PPM
+        ppm_cycles = self.ppm.poll(now_ticks)
+        ch = self.ppm.channels_us
+        idx = self._chan_index
+        thr, ail, ele, rud = ch[idx["thr"]], ch[idx["ail"]], ch[idx["ele"]], ch[idx["rud"]]
+        # (3) checks
+        checks_cycles = self.checks.update(now_ticks, self.ppm.lost, thr, rud)
+        enabled = self.checks.motors_enabled
+        failsafe = self.checks.state == 2
+        # (4) control
+        imu = self.imu
+        if enabled and not self._armed_prev:
+            for pid in self.pids.values():
+                pid.reset()
+            self.mapper.reset_heading(imu.yaw if imu is not None else 0)
+        self._armed_prev = enabled
+        if failsafe:
+            thr, ail, ele, rud = s.failsafe_throttle_us, 1500, 1500, 1500
+        sp = self.mapper.update(thr, ail, ele, rud)
+        if imu is not None:
+            u_roll = self.pids["roll"].step(sp.roll_cdeg, imu.roll, imu.p)
+            u_pitch = self.pids["pitch"].step(sp.pitch_cdeg, imu.pitch, imu.q)
+            u_yaw = self.pids["yaw"].step(sp.yaw_cdeg, imu.yaw, imu.r)
+        else:
+            u_roll = u_pitch = u_yaw = 0
+        if not enabled:
+            for pid in self.pids.values():
+                pid.reset()
+        out = mix(self.mixer_config, sp.throttle_mv, u_roll, u_pitch, u_yaw, armed=enabled)
+        self.compare = out.compare
+        self.u = (u_roll, u_pitch, u_yaw)
+        control_cycles = (self._setpoint_cycles + self._mix_cycles
+                          + sum(p.step_cycles for p in self.pids.values()))
+        # (5) PWM and (6) log
+        pwm_cycles = self._pwm_cycles
+        log_cycles = 0
+        record = None
+        if self.logger.due():
+            flags = self.checks.flags(self.ppm.lost)
+            if self.logger.dropped_since_last:
+                flags |= 1 << FLAG_BITS["log_dropped"]
+            if late:
+                flags |= 1 << FLAG_BITS["late"]
+            t_ms = (now_ticks * s.timer1_prescaler // (s.f_cpu_hz // 1000)) & _U32
+            i = imu if imu is not None else ImuSample(0, 0, 0, 0, 0, 0, 0, 0, 0)
+            c = out.compare
+            values = (t_ms, i.roll, i.pitch, i.yaw, i.p, i.q, i.r, thr, ail, ele, rud,
+                      u_roll, u_pitch, u_yaw, c[0], c[1], c[2], c[3], flags)
+            record, log_cycles = self.logger.format(values)
+            log_cycles += self.logger.check_cycles + self.costs.cycles("div_u32")
+        else:
+            log_cycles = self.logger.check_cycles
+        self._cur = [start, late, imu_cycles, ppm_cycles, checks_cycles, control_cycles,
+                     pwm_cycles, log_cycles, isr_at_start, sample is not None]
+        if late:
+            self.ticks_late += 1
+        m = self.meter
+        for task, cyc in zip(TASKS, (imu_cycles, ppm_cycles, checks_cycles, control_cycles,
+                                     pwm_cycles, log_cycles), strict=True):
+            m.task = task
+            m.charge_cycles(cyc)
+        # imu work of the imu-paced tick already ran in the idle loop; only the loop overhead
+        # and the timer-paced parse take time here
+        imu_time = imu_cycles if timer else self._loop_cycles
+        script = self._script
+        script.append([imu_time + ppm_cycles + checks_cycles + control_cycles, None, ()])
+        script.append([pwm_cycles, self._write_pwm, (out.compare,)])
+        script.append([log_cycles, self._commit_log, (record,)])
+        script.append([0, self._end_tick, ()])
+
+    def _write_pwm(self, compare: tuple[int, int, int, int]) -> None:
+        pwm = self.pwm_timers
+        for chan, ocr in enumerate(compare):
+            eff = pwm.write(chan, ocr, self.now)
+            if eff is not None:
+                self._pwm_out.append((eff, chan, ocr))
+
+    def _commit_log(self, record: bytes | None) -> None:
+        if record is None:
+            return
+        lg = self.logger
+        if self.usart.tx_free() < len(record):
+            lg.dropped += 1
+            lg.dropped_since_last = True
+            return
+        self.usart.tx_enqueue(record, self.now)
+        lg.records += 1
+        lg.bytes_written += len(record)
+        lg.dropped_since_last = False
+
+    def _end_tick(self) -> None:
+        cur = self._cur
+        end = self.now
+        start = cur[0]
+        isr = self.interrupts.isr_cycles - cur[8]
+        self.ticks.append(TickRecord(start, end, cur[1], cur[2], cur[3], cur[4], cur[5], cur[6],
+                                     cur[7], isr, cur[9]))
+        if end - start > self.period_cycles:
+            self.overruns += 1
+        self._ticks_done += 1
+        self._idle_since = end
+        self._cur = None
+
+    # ------------------------------------------------------------------------------ outputs
+
+    def pin_edges(self, channel: int, t0_ns: int, t1_ns: int) -> list[tuple[int, int]]:
+        """PWM pin levels of `channel` (0..3) over [t0_ns, t1_ns): (t_ns, level), the first
+        entry the level at t0 (protocols.pwm style)."""
+        a, b = self._to_cycle(t0_ns), self._to_cycle(t1_ns)
+        return [(self._to_ns(c), lvl) for c, lvl in self.pwm_timers.edges(channel, a, b)]
+
+    @property
+    def time_ns(self) -> int:
+        """The CPU's current time in ns."""
+        return self._to_ns(self.now)
+
+    def cycles_to_ns(self, cycles: int) -> int:
+        """CPU cycles -> ns at this F_CPU (floor)."""
+        return self._to_ns(cycles)

@@ -1,0 +1,147 @@
+"""The flight firmware's logging task: log records to the OpenLog over the USART TX ring.
+
+What it models: task (6) of the chapter's list (SEED_FACTS "send log data to the logger over
+serial"). The bytes are the log record format of protocols/logrecord.py (firmware contract):
+- header line once per flight (at boot): `#KLOG1,<text|bin>,<name>:<ctype>:<unit>,...\\r\\n`,
+  a flash string (PSTR) written with blocking Serial.print before the loop starts;
+- text record: decimal values (no leading zeros, '-' for negatives), comma-separated, `\\r\\n`;
+- binary record: 0xA5 0x5A, LEN (u8, payload bytes), payload (every field in layout order,
+  little-endian), CRC-16/XMODEM over LEN + payload, MSB first.
+Records are made every `log_decimation`-th tick. Formatting is integer code, charged per byte
+(Serial.write: call + ring put), per CRC byte (`crc16_byte`) and per decimal digit (utoa digit
+`u16_to_decimal_digit` for 8/16-bit fields; ultoa digits of 32-bit fields use `div_u32` each).
+Before writing, the task checks Serial.availableForWrite(): a record that does not fit the
+free TX ring space is dropped whole and counted (the loop never stalls); `seq` still advances,
+so the gap shows in the log.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+from firmware_model.cycles import CostTable
+from firmware_model.errors import FirmwareConfigError
+from protocols.logrecord import DEFAULT_LAYOUT, LogField
+
+__all__ = ["FlightLogger", "LAYOUTS", "header_line"]
+
+LAYOUTS: dict[str, tuple[LogField, ...]] = {"default": tuple(DEFAULT_LAYOUT)}
+_SIZES = {"u8": 1, "s8": 1, "u16": 2, "s16": 2, "u32": 4, "s32": 4}
+_SIGNED = {"s8", "s16", "s32"}
+_XMODEM_POLY = 0x1021
+
+
+def header_line(layout: Sequence[LogField], form: str) -> bytes:
+    """The header line of `layout` in `form` ("text" or "bin")."""
+    specs = ",".join(f"{f.name}:{f.ctype}:{f.unit}" for f in layout)
+    return f"#KLOG1,{form},{specs}\r\n".encode("ascii")
+
+
+def _crc_table() -> tuple[int, ...]:
+    table = []
+    for byte in range(256):
+        crc = byte << 8
+        for _ in range(8):
+            crc = ((crc << 1) ^ _XMODEM_POLY) if crc & 0x8000 else (crc << 1)
+        table.append(crc & 0xFFFF)
+    return tuple(table)
+
+
+_CRC = _crc_table()
+
+
+class FlightLogger:
+    """Formats log records; the caller commits them into the TX ring at the log task's time."""
+
+    def __init__(self, layout_name: str, form: str, decimation: int, costs: CostTable) -> None:
+        if layout_name not in LAYOUTS:
+            raise FirmwareConfigError(f"logger: unknown layout {layout_name!r}")
+        if form not in ("text", "bin"):
+            raise FirmwareConfigError(f"logger: form must be 'text' or 'bin', got {form!r}")
+        if decimation < 1:
+            raise FirmwareConfigError("logger: decimation must be >= 1")
+        self.layout = LAYOUTS[layout_name]
+        self.form = form
+        self.decimation = decimation
+        self.names = tuple(f.name for f in self.layout)
+        self.ctypes = tuple(f.ctype for f in self.layout)
+        self.header = header_line(self.layout, form)
+        self.payload_len = sum(_SIZES[t] for t in self.ctypes)
+        if self.payload_len > 255:
+            raise FirmwareConfigError("logger: binary payload longer than 255 bytes")
+        self.max_record_len = (
+            5 + self.payload_len if form == "bin"
+            else sum(len(str(-(1 << (8 * _SIZES[t] - 1))) if t in _SIGNED else
+                         str((1 << (8 * _SIZES[t])) - 1)) for t in self.ctypes)
+            + len(self.ctypes) - 1 + 2
+        )
+        c = costs.cycles
+        self.write_cycles = c("call_ret") + c("ring_put") + c("cmp16") + c("branch")
+        self.digit16_cycles = c("u16_to_decimal_digit") + c("ld_st_byte")
+        self.digit32_cycles = c("div_u32") + 6 * c("alu8") + c("ld_st_byte")
+        self.field_cycles = c("call_ret") + 2 * c("ld_st_byte") + c("cmp16") + c("branch")
+        # binary: per payload byte load + CRC step + write; LEN also through the CRC
+        self.bin_cycles = (
+            self.payload_len * (c("ld_st_byte") + c("crc16_byte") + self.write_cycles)
+            + c("crc16_byte") + 5 * self.write_cycles + c("call_ret")
+        )
+        self.check_cycles = c("call_ret") + 4 * c("ld_st_byte") + c("cmp16") + c("branch")
+        self.reset()
+
+    def reset(self) -> None:
+        """Power-on: seq 0, decimation counter 0, counters zero."""
+        self.seq = 0
+        self.countdown = 0
+        self.records = 0
+        self.dropped = 0
+        self.bytes_written = 0
+        self.bytes_formatted = 0
+        self.dropped_since_last = False
+
+    def due(self) -> bool:
+        """Advance the decimation counter; True on the ticks that log."""
+        if self.countdown == 0:
+            self.countdown = self.decimation - 1
+            return True
+        self.countdown -= 1
+        return False
+
+    def format(self, values: Sequence[int]) -> tuple[bytes, int]:
+        """One record of `values` (layout order, seq excluded: it is the logger's own);
+        returns (bytes, formatting cycles). Values are wrapped to their ctype as C stores them."""
+        seq = self.seq
+        self.seq = (seq + 1) & 0xFFFF
+        vals = (seq, *values)
+        if len(vals) != len(self.ctypes):
+            raise FirmwareConfigError(
+                f"logger: {len(vals)} values for a {len(self.ctypes)}-field layout"
+            )
+        if self.form == "bin":
+            payload = bytearray()
+            for v, t in zip(vals, self.ctypes, strict=True):
+                payload += (v & ((1 << (8 * _SIZES[t])) - 1)).to_bytes(_SIZES[t], "little")
+            body = bytes((self.payload_len,)) + payload
+            crc = 0
+            table = _CRC
+            for b in body:
+                crc = ((crc << 8) & 0xFF00) ^ table[(crc >> 8) ^ b]
+            record = b"\xa5\x5a" + body + crc.to_bytes(2, "big")
+            self.bytes_formatted += len(record)
+            return record, self.bin_cycles
+        parts = []
+        cycles = 0
+        d16 = self.digit16_cycles
+        d32 = self.digit32_cycles
+        for v, t in zip(vals, self.ctypes, strict=True):
+            bits = 8 * _SIZES[t]
+            v &= (1 << bits) - 1
+            if t in _SIGNED and v >> (bits - 1):
+                v -= 1 << bits
+            text = str(v)
+            parts.append(text)
+            digits = len(text) - (1 if v < 0 else 0)
+            cycles += self.field_cycles + digits * (d32 if bits == 32 else d16)
+        line = (",".join(parts) + "\r\n").encode("ascii")
+        cycles += len(line) * self.write_cycles
+        self.bytes_formatted += len(line)
+        return line, cycles

@@ -1,0 +1,174 @@
+"""The flight firmware's PPM task: decode the DelTang Rx31d SumPPM train from Timer1 captures.
+
+What it models: task (2) of the chapter's list (SEED_FACTS "read the PPM signal from the
+receiver"), as Betaflight decodes PPM (WIRE_FORMATS §3 [BF rx_pwm.c, rx.c]), on ICP1 captures of
+one edge direction (ICES1; the period between same-direction edges is one channel: separator +
+channel time, as receivers measure):
+- Periods are unsigned 16-bit differences of successive ICR1 values ((now - last) & 0xFFFF), so
+  a frame across a TCNT1 wrap decodes correctly; a gap longer than the 65.536 ms wrap (8 MHz, /8)
+  aliases to a short value: it then looks like an extra channel, which the count rule rejects,
+  and the loss timeout (longer than one wrap) resets the decoder as well.
+- A period above `sync_gap_us` (Betaflight 2700 us) is the frame gap: the pulses collected since
+  the previous gap form a frame, accepted only if there are exactly `channels` of them (7 for
+  DelTang SumPPM); otherwise the frame is rejected (counted). So a frame is delivered at the
+  first edge after its gap (latency = the gap, ~8-15 ms at 22.5 ms frames).
+- A period outside (min_pulse_us, max_pulse_us) exclusive (Betaflight 750..2250 us), or more
+  pulses than `channels`, discards the frame in progress and waits for the next gap.
+- Loss: no accepted frame for `loss_timeout_ms` (default 100 ms, ~4.4 frames of 22.5 ms) by the
+  firmware clock: the main-loop part declares the signal lost and resets the ISR's sync.
+- The ISR part (`capture`) runs in TIMER1_CAPT; the main-loop part (`poll`) copies the latest
+  frame (the copy sits between cli/sei on the chip) and converts ticks to us.
+
+Units: Timer1 ticks (prescaler / F_CPU; 1 us at 8 MHz with /8) inside the ISR; us at the outputs;
+the firmware clock is a u32 count of Timer1 ticks.
+"""
+
+from __future__ import annotations
+
+from firmware_model.cycles import CostTable
+from firmware_model.errors import FirmwareConfigError
+
+__all__ = ["PpmDecoder"]
+
+
+class PpmDecoder:
+    """Integer PPM decoder: `capture(icr1)` is the ISR body, `poll(now_ticks)` the main task.
+
+    After `poll`, `channels_us` holds the last accepted frame (us per channel, in frame order)
+    and `lost` says whether the signal is lost. Cycle totals of both parts come from the cost
+    table (`isr_cycles`, `poll_cycles`).
+    """
+
+    def __init__(
+        self,
+        *,
+        f_cpu_hz: int,
+        timer1_prescaler: int,
+        channels: int = 7,
+        sync_gap_us: int = 2700,
+        min_pulse_us: int = 750,
+        max_pulse_us: int = 2250,
+        loss_timeout_ms: int = 100,
+        costs: CostTable,
+    ) -> None:
+        if channels < 1:
+            raise FirmwareConfigError("ppm: channels must be >= 1")
+        self.f_cpu_hz = f_cpu_hz
+        self.prescaler = timer1_prescaler
+        self.n_channels = channels
+        # compile-time constants in Timer1 ticks (#define SYNC_TICKS US_TO_TICKS(2700) ...)
+        self.sync_ticks = self._us_to_ticks(sync_gap_us)
+        self.min_ticks = self._us_to_ticks(min_pulse_us)
+        self.max_ticks = self._us_to_ticks(max_pulse_us)
+        self.loss_ticks = loss_timeout_ms * f_cpu_hz // timer1_prescaler // 1000
+        if self.max_ticks > 0xFFFF or self.sync_ticks > 0xFFFF:
+            raise FirmwareConfigError("ppm: pulse limits exceed the 16-bit Timer1 range")
+        self._init_costs(costs)
+        self.reset()
+
+    def _us_to_ticks(self, us: int) -> int:
+        return us * self.f_cpu_hz // self.prescaler // 1_000_000
+
+    def ticks_to_us(self, ticks: int) -> int:
+        """Timer1 ticks -> us, floored (identity at 8 MHz with /8)."""
+        return ticks * self.prescaler * 1_000_000 // self.f_cpu_hz
+
+    def _init_costs(self, costs: CostTable) -> None:
+        c = costs.cycles
+        # ISR: the cost-table ICP routine (read ICR1, diff, store) plus the decode branches:
+        # sync test, range tests (2 x cmp16 + branch), index test and the frame copy at a gap
+        # (amortised: one u16 per channel at each sync).
+        self.isr_cycles = (
+            c("icp1_isr") + 3 * c("cmp16") + 3 * c("branch") + 2 * c("ld_st_byte") + c("alu8")
+        )
+        self.isr_sync_extra_cycles = self.n_channels * 4 * c("ld_st_byte") + c("alu8") + c("branch")
+        num = self.prescaler * 1_000_000
+        if num == self.f_cpu_hz:
+            per_channel_conv = 0
+        elif self.f_cpu_hz % num == 0 and (self.f_cpu_hz // num) & (self.f_cpu_hz // num - 1) == 0:
+            per_channel_conv = (self.f_cpu_hz // num).bit_length() - 1
+            per_channel_conv *= c("shift16_bit")
+        else:
+            per_channel_conv = c("mul_u16_u16_u32") + c("div_u32")
+        # poll: compare frame counter, cli/sei copy of the channels, conversion, timeout test
+        self.poll_new_frame_cycles = (
+            c("call_ret") + 2 * c("ld_st_byte") + c("cmp16") + c("branch") + 2 * c("alu8")
+            + self.n_channels * (4 * c("ld_st_byte") + per_channel_conv) + 4 * c("ld_st_byte")
+        )
+        self.poll_idle_cycles = (
+            c("call_ret") + 2 * c("ld_st_byte") + c("cmp16") + c("branch")
+            + 8 * c("ld_st_byte") + c("add32") + c("cmp32") + c("branch")
+        )
+
+    def reset(self) -> None:
+        """Power-on state: unsynchronised, no frame, signal lost."""
+        self.have_last = False
+        self.last_icr = 0
+        self.synced = False
+        self.index = 0
+        self.work = [0] * self.n_channels
+        self.frame_ticks = [0] * self.n_channels
+        self.frame_counter = 0  # u8 on the chip; only compared for change
+        self.seen_counter = 0
+        self.channels_us: tuple[int, ...] = (0,) * self.n_channels
+        self.last_frame_ticks = 0
+        self.lost = True
+        self.ever_received = False
+        self.frames_ok = 0
+        self.frames_rejected = 0
+        self.pulses_invalid = 0
+        self.captures = 0
+        self.losses = 0
+
+    # ISR part ------------------------------------------------------------------------------
+
+    def capture(self, icr1: int) -> int:
+        """TIMER1_CAPT body with ICR1 = `icr1`; returns the cycles the ISR took."""
+        self.captures += 1
+        if not self.have_last:
+            self.have_last = True
+            self.last_icr = icr1
+            return self.isr_cycles
+        period = (icr1 - self.last_icr) & 0xFFFF
+        self.last_icr = icr1
+        if period > self.sync_ticks:
+            if self.synced:
+                if self.index == self.n_channels:
+                    self.frame_ticks = self.work[:]
+                    self.frame_counter = (self.frame_counter + 1) & 0xFF
+                    self.frames_ok += 1
+                else:
+                    self.frames_rejected += 1
+            self.synced = True
+            self.index = 0
+            return self.isr_cycles + self.isr_sync_extra_cycles
+        if not self.synced:
+            return self.isr_cycles
+        if self.min_ticks < period < self.max_ticks and self.index < self.n_channels:
+            self.work[self.index] = period
+            self.index += 1
+        else:
+            if not self.min_ticks < period < self.max_ticks:
+                self.pulses_invalid += 1
+            self.frames_rejected += 1
+            self.synced = False
+        return self.isr_cycles
+
+    # main-loop part ------------------------------------------------------------------------
+
+    def poll(self, now_ticks: int) -> int:
+        """The PPM task at firmware time `now_ticks` (u32 Timer1 ticks); returns its cycles."""
+        if self.frame_counter != self.seen_counter:
+            self.seen_counter = self.frame_counter
+            conv = self.ticks_to_us
+            self.channels_us = tuple(conv(t) for t in self.frame_ticks)
+            self.last_frame_ticks = now_ticks
+            self.lost = False
+            self.ever_received = True
+            return self.poll_new_frame_cycles
+        if not self.lost and ((now_ticks - self.last_frame_ticks) & 0xFFFFFFFF) > self.loss_ticks:
+            self.lost = True
+            self.losses += 1
+            self.synced = False  # a long gap may have aliased over the 16-bit wrap
+            self.have_last = False
+        return self.poll_idle_cycles

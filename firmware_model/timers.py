@@ -1,0 +1,222 @@
+"""ATmega328P timers the flight firmware uses: Timer1 input capture (PPM) and Timer0/Timer2
+8-bit fast PWM compare outputs (the four ESC signals).
+
+What it models (WIRE_FORMATS §4 "Timers / PWM" and "Input capture" [DS, ARD wiring.c]):
+- Timer1 runs free from reset at F_CPU/N (N = 8: 1 us per tick at 8 MHz, 16-bit wrap every
+  65.536 ms). An edge on ICP1 (PB0) of the polarity ICES1 selects latches TCNT1 into ICR1 (the
+  value is taken at the edge, not when the ISR runs, so interrupt latency does not move it); the
+  optional noise canceler (ICNC1) delays the capture by 4 CPU clocks. OCR1A compare match drives
+  the timer pacing of the main loop (TIMER1_COMPA, OCR1A advanced by one loop period per match).
+- Timer0 and Timer2 in mode 3 (fast PWM, TOP = 0xFF), non-inverting (COMnx = 2): a period is
+  256 timer ticks (N = 64: 16,384 cycles, 488.28 Hz at 8 MHz); the pin is set at BOTTOM and
+  cleared on compare match, so it is high for OCR+1 ticks (OCR = 255: constantly high), the
+  protocols.pwm semantics. OCR0x/OCR2x are double-buffered: a write takes effect at the next
+  BOTTOM (datasheet Table "Waveform Generation Mode Bit Description": update of OCRx at BOTTOM).
+  Both timers start at cycle 0 with a synchronised prescaler (GTCCR PSRSYNC at init), so their
+  BOTTOMs coincide [model choice].
+- Channel map [UNCONFIRMED: the chapter gives no pinout]: motor 1 OC0A (PD6), motor 2 OC0B
+  (PD5), motor 3 OC2A (PB3), motor 4 OC2B (PD3).
+
+Times are CPU cycles (ints) inside; ns at the outputs (ns = cycles * 1e9 // F_CPU, exact at 8 MHz).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from firmware_model.errors import FirmwareConfigError
+
+__all__ = [
+    "TIMER_REGISTERS",
+    "TIMER_BITS",
+    "PWM_CHANNELS",
+    "Timer1Capture",
+    "PwmOutputs",
+    "PwmChannel",
+]
+
+TIMER_REGISTERS: dict[str, int] = {
+    "TIFR0": 0x35, "TIFR1": 0x36, "TIFR2": 0x37,
+    "TCCR0A": 0x44, "TCCR0B": 0x45, "TCNT0": 0x46, "OCR0A": 0x47, "OCR0B": 0x48,
+    "TIMSK0": 0x6E, "TIMSK1": 0x6F, "TIMSK2": 0x70,
+    "TCCR1A": 0x80, "TCCR1B": 0x81, "TCCR1C": 0x82, "TCNT1L": 0x84, "TCNT1H": 0x85,
+    "ICR1L": 0x86, "ICR1H": 0x87, "OCR1AL": 0x88, "OCR1AH": 0x89,
+    "TCCR2A": 0xB0, "TCCR2B": 0xB1, "TCNT2": 0xB2, "OCR2A": 0xB3, "OCR2B": 0xB4,
+}
+TIMER_BITS: dict[str, tuple[str, int]] = {
+    "ICNC1": ("TCCR1B", 7), "ICES1": ("TCCR1B", 6), "CS11": ("TCCR1B", 1),
+    "ICIE1": ("TIMSK1", 5), "OCIE1A": ("TIMSK1", 1), "ICF1": ("TIFR1", 5), "OCF1A": ("TIFR1", 1),
+    "COM0A1": ("TCCR0A", 7), "COM0B1": ("TCCR0A", 5), "WGM01": ("TCCR0A", 1),
+    "WGM00": ("TCCR0A", 0),
+    "COM2A1": ("TCCR2A", 7), "COM2B1": ("TCCR2A", 5), "WGM21": ("TCCR2A", 1),
+    "WGM20": ("TCCR2A", 0),
+}
+
+
+@dataclass(frozen=True)
+class PwmChannel:
+    """One compare output: motor number, compare register, pin."""
+
+    motor: int
+    register: str
+    pin: str
+
+
+PWM_CHANNELS: tuple[PwmChannel, ...] = (
+    PwmChannel(1, "OCR0A", "PD6"),
+    PwmChannel(2, "OCR0B", "PD5"),
+    PwmChannel(3, "OCR2A", "PB3"),
+    PwmChannel(4, "OCR2B", "PD3"),
+)
+
+_PRESCALERS_T1 = (1, 8, 64, 256, 1024)
+_PRESCALERS_T0_T2 = (1, 8, 64, 256, 1024)  # Timer2 also has 32 and 128; Timer0 does not
+_NOISE_CANCELER_CYCLES = 4
+
+
+class Timer1Capture:
+    """Timer1 as a free-running 16-bit counter with input capture (ICP1) and OCR1A compare."""
+
+    def __init__(
+        self, f_cpu_hz: int, prescaler: int = 8, capture_rising: bool = True,
+        noise_canceler: bool = False,
+    ) -> None:
+        if prescaler not in _PRESCALERS_T1:
+            raise FirmwareConfigError(f"timer1: prescaler must be one of {_PRESCALERS_T1}")
+        self.f_cpu_hz = f_cpu_hz
+        self.prescaler = prescaler
+        self.capture_rising = capture_rising
+        self.noise_canceler = noise_canceler
+        self.reset()
+
+    def reset(self) -> None:
+        """Power-on: TCNT1 = 0 at cycle 0, no capture pending, pin low."""
+        self.icr1 = 0
+        self.pin_level = 0
+        self.captures = 0
+
+    @property
+    def registers(self) -> dict[str, int]:
+        """TCCR1B as configured (CS bits for the prescaler, ICES1, ICNC1)."""
+        cs = {1: 1, 8: 2, 64: 3, 256: 4, 1024: 5}[self.prescaler]
+        value = cs
+        if self.capture_rising:
+            value |= 1 << TIMER_BITS["ICES1"][1]
+        if self.noise_canceler:
+            value |= 1 << TIMER_BITS["ICNC1"][1]
+        return {"TCCR1B": value}
+
+    def tcnt_at(self, cycle: int) -> int:
+        """TCNT1 at CPU cycle `cycle` (16-bit wrap)."""
+        return (cycle // self.prescaler) & 0xFFFF
+
+    def edge(self, cycle: int, level: int) -> int | None:
+        """An edge on ICP1 at `cycle` to `level`: the ICR1 value latched, or None if ICES1
+        does not select this edge (or the level did not change)."""
+        if level == self.pin_level:
+            return None
+        self.pin_level = level
+        if (level == 1) != self.capture_rising:
+            return None
+        if self.noise_canceler:
+            cycle += _NOISE_CANCELER_CYCLES
+        self.icr1 = (cycle // self.prescaler) & 0xFFFF
+        self.captures += 1
+        return self.icr1
+
+
+class PwmOutputs:
+    """Timer0 and Timer2 fast-PWM compare outputs: four channels, OCRs double-buffered.
+
+    `write(channel, ocr, cycle)` is the firmware writing OCRnx; the value takes effect at the
+    first BOTTOM strictly after `cycle` (a write on the BOTTOM clock itself misses that update). Each channel keeps its history of effective
+    values, from which `edges` derives the pin waveform.
+    """
+
+    def __init__(self, f_cpu_hz: int, prescaler: int = 64) -> None:
+        if prescaler not in _PRESCALERS_T0_T2:
+            raise FirmwareConfigError(f"pwm: prescaler must be one of {_PRESCALERS_T0_T2}")
+        self.f_cpu_hz = f_cpu_hz
+        self.prescaler = prescaler
+        self.period_cycles = 256 * prescaler
+        self.reset()
+
+    def reset(self) -> None:
+        """Power-on: every OCR 0 (a one-tick spike per period), effective from cycle 0."""
+        self.buffered = [0, 0, 0, 0]
+        # per channel: list of (effective_from_cycle, ocr), ascending
+        self.history: list[list[tuple[int, int]]] = [[(0, 0)] for _ in range(4)]
+
+    @property
+    def frequency(self) -> tuple[int, int]:
+        """PWM frequency as an exact ratio (f_cpu, N*256): 488.28125 Hz at 8 MHz, N = 64."""
+        return self.f_cpu_hz, self.period_cycles
+
+    def next_bottom(self, cycle: int) -> int:
+        """First BOTTOM strictly after `cycle`."""
+        return (cycle // self.period_cycles + 1) * self.period_cycles
+
+    def write(self, channel: int, ocr: int, cycle: int) -> int | None:
+        """Write OCR of `channel` (0..3) at `cycle`; returns the effective cycle if the output
+        changes, else None."""
+        if not 0 <= ocr <= 255:
+            raise FirmwareConfigError(f"pwm: OCR must be 0..255, got {ocr}")
+        self.buffered[channel] = ocr
+        hist = self.history[channel]
+        eff = self.next_bottom(cycle)
+        # a later write in the same period replaces the pending one
+        while hist and hist[-1][0] >= eff:
+            hist.pop()
+        if hist and hist[-1][1] == ocr:
+            return None
+        hist.append((eff, ocr))
+        return eff
+
+    def ocr_at(self, channel: int, cycle: int) -> int:
+        """The compare value in effect at `cycle`."""
+        value = 0
+        for eff, ocr in self.history[channel]:
+            if eff > cycle:
+                break
+            value = ocr
+        return value
+
+    def high_cycles(self, ocr: int) -> int:
+        """CPU cycles the pin is high per period for `ocr` (OCR+1 timer ticks)."""
+        return (ocr + 1) * self.prescaler
+
+    def level_at(self, channel: int, cycle: int) -> int:
+        """Pin level of `channel` at `cycle`."""
+        bottom = cycle - cycle % self.period_cycles
+        ocr = self.ocr_at(channel, bottom)
+        return 1 if ocr == 255 or cycle < bottom + self.high_cycles(ocr) else 0
+
+    def edges(self, channel: int, t0_cycle: int, t1_cycle: int) -> list[tuple[int, int]]:
+        """Pin levels (cycle, level) of `channel` over [t0, t1), protocols.pwm style: the first
+        entry states the level at t0, later entries are level changes only."""
+        period = self.period_cycles
+        level = self.level_at(channel, t0_cycle)
+        out: list[tuple[int, int]] = [(t0_cycle, level)]
+        k = t0_cycle // period
+        while k * period < t1_cycle:
+            bottom = k * period
+            ocr = self.ocr_at(channel, bottom)
+            if bottom > t0_cycle and level == 0:
+                out.append((bottom, 1))
+                level = 1
+            if ocr < 255:
+                fall = bottom + self.high_cycles(ocr)
+                if t0_cycle < fall < t1_cycle and level == 1:
+                    out.append((fall, 0))
+                    level = 0
+            k += 1
+        return out
+
+    def prune(self, before_cycle: int) -> None:
+        """Forget history no longer needed for edges at or after `before_cycle`."""
+        for hist in self.history:
+            i = 0
+            while i + 1 < len(hist) and hist[i + 1][0] <= before_cycle:
+                i += 1
+            if i:
+                del hist[:i]

@@ -1,0 +1,54 @@
+"""Log records: the contract's bytes, checked with protocols.logrecord."""
+
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from firmware_model.cycles import default_costs
+from firmware_model.logger import FlightLogger
+from protocols.logrecord import (
+    DEFAULT_LAYOUT,
+    decode_binary,
+    decode_text,
+    encode_binary,
+    encode_text,
+    parse_header,
+)
+
+RANGES = {"u8": (0, 255), "u16": (0, 65535), "s16": (-32768, 32767), "u32": (0, 2**32 - 1)}
+values = st.tuples(*[st.integers(*RANGES[f.ctype]) for f in DEFAULT_LAYOUT[1:]])
+
+
+@settings(max_examples=100, deadline=None)
+@given(values, st.sampled_from(["bin", "text"]), st.integers(0, 65535))
+def test_records_are_the_protocols_bytes(vals, form, seq):
+    lg = FlightLogger("default", form, 1, default_costs())
+    lg.seq = seq
+    record, cycles = lg.format(vals)
+    full = (seq, *vals)
+    if form == "bin":
+        assert record == encode_binary(DEFAULT_LAYOUT, full)
+        assert decode_binary(DEFAULT_LAYOUT, record) == full
+    else:
+        assert record == encode_text(DEFAULT_LAYOUT, full)
+        assert decode_text(DEFAULT_LAYOUT, record) == full
+    assert cycles > 0 and lg.seq == (seq + 1) & 0xFFFF
+
+
+def test_header_parses():
+    for form in ("bin", "text"):
+        lg = FlightLogger("default", form, 1, default_costs())
+        assert parse_header(lg.header) == (form, tuple(DEFAULT_LAYOUT))
+
+
+def test_text_costs_more_than_binary():
+    vals = (123456, -1234, 567, 17999, -32, 45, 6, 1500, 1500, 1500, 1500, -300, 200, 10,
+            120, 130, 140, 150, 1)
+    b = FlightLogger("default", "bin", 1, default_costs()).format(vals)
+    t = FlightLogger("default", "text", 1, default_costs()).format(vals)
+    assert len(t[0]) > len(b[0]) and t[1] > b[1]
+
+
+def test_decimation():
+    lg = FlightLogger("default", "bin", 4, default_costs())
+    assert [lg.due() for _ in range(9)] == [True, False, False, False, True, False, False, False,
+                                            True]

@@ -1,0 +1,112 @@
+"""PPM decoder task on Timer1 captures (Betaflight rules, WIRE_FORMATS §3)."""
+
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from firmware_model.cycles import default_costs
+from firmware_model.ppm_decoder import PpmDecoder
+from firmware_model.timers import Timer1Capture
+from protocols.ppm import RX31D_FORMAT, encode_stream
+
+F = 8_000_000
+
+
+def make():
+    dec = PpmDecoder(f_cpu_hz=F, timer1_prescaler=8, channels=7, costs=default_costs())
+    return dec, Timer1Capture(F, 8)
+
+
+def feed(dec, timer, edges, offset_cycles=0):
+    for e in edges:
+        icr = timer.edge(e.t_ns // 125 + offset_cycles, e.level)
+        if icr is not None:
+            dec.capture(icr)
+
+
+def stream(frames, t0_ns=0):
+    """Edges of `frames` with one lead-in frame (the decoder's first gap) and one trailing frame
+    (whose first edge ends the last frame's gap), so every frame of `frames` can be delivered."""
+    pad = [1500] * 7
+    return encode_stream([pad, *frames, pad], RX31D_FORMAT, t0_ns)
+
+
+widths = st.lists(st.integers(1000, 2000), min_size=7, max_size=7)
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.lists(widths, min_size=2, max_size=5), st.integers(0, 1 << 20))
+def test_clean_frames_decode_exactly_to_1us(frames, offset):
+    dec, timer = make()
+    feed(dec, timer, stream(frames, 1_000_000), offset)
+    # a frame is delivered at the first edge after its gap
+    assert dec.frames_ok == len(frames)
+    dec.poll(0)
+    assert dec.channels_us == tuple(frames[-1])
+    assert dec.frames_rejected == 0
+
+
+def test_frames_across_the_16bit_wrap():
+    dec, timer = make()
+    frames = [[1100, 1200, 1300, 1400, 1500, 1600, 1700]] * 6
+    # start 30 ms before TCNT1 wraps (65.536 ms at 1 us per tick)
+    feed(dec, timer, stream(frames, 35_000_000 - 22_500_000))
+    assert dec.frames_ok == 6 and dec.frames_rejected == 0
+    dec.poll(0)
+    assert dec.channels_us == tuple(frames[0])
+
+
+def test_missing_edge_rejects_that_frame_only():
+    dec, timer = make()
+    frames = [[1200] * 7] * 4
+    edges = stream(frames)
+    per = len(edges) // 6
+    del edges[2 * per + 5: 2 * per + 7]  # a falling/rising pair of frame 2 lost: 6 channels
+    feed(dec, timer, edges)
+    assert dec.frames_rejected >= 1
+    assert dec.frames_ok == 3  # frames 1, 3 and 4
+
+
+def test_extra_edge_rejects_that_frame():
+    dec, timer = make()
+    frames = [[2000] * 7] * 3
+    edges = stream(frames)
+    rises = [e for e in edges if e.level == 1]
+    t = rises[8 + 3].t_ns + 1_000_000  # a glitch in the middle of channel 4 of frame 1
+    from protocols.edges import Edge
+    edges += [Edge(t, 0), Edge(t + 100_000, 1)]
+    edges.sort(key=lambda e: e.t_ns)
+    feed(dec, timer, edges)
+    assert dec.frames_rejected == 1 and dec.frames_ok == 2
+
+
+def test_out_of_range_pulse_discards_the_frame():
+    dec, timer = make()
+    frames = [[1500] * 7, [1500, 1500, 2400, 1500, 1500, 1500, 1500], [1500] * 7, [1500] * 7]
+    feed(dec, timer, stream(frames))
+    assert dec.pulses_invalid == 1
+    assert dec.frames_ok == 3
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.lists(st.integers(-3, 3), min_size=64, max_size=64))
+def test_jitter_of_a_few_us_is_within_the_jitter(jitter):
+    from protocols.edges import Edge
+    dec, timer = make()
+    frames = [[1500] * 7] * 3
+    edges = stream(frames)
+    edges = [Edge(e.t_ns + 1000 * jitter[i % 64] + 10_000, e.level) for i, e in enumerate(edges)]
+    feed(dec, timer, edges)
+    assert dec.frames_ok == 3
+    dec.poll(0)
+    assert all(abs(w - 1500) <= 7 for w in dec.channels_us)
+
+
+def test_loss_declared_after_the_timeout():
+    dec, timer = make()
+    feed(dec, timer, stream([[1500] * 7]))
+    dec.poll(60_000)  # ticks of 1 us
+    assert not dec.lost
+    dec.poll(60_000 + 100_000)
+    assert not dec.lost  # exactly the timeout: not yet
+    dec.poll(60_000 + 100_001)
+    assert dec.lost and dec.losses == 1

@@ -1,0 +1,78 @@
+"""`kaylion budget`: the report, its verdicts and its CLI."""
+
+import json
+
+import pytest
+
+from firmware_model.flight import FlightFirmware
+from firmware_model.settings import FirmwareSettings
+from tools.budget_cmd import build_budget_report, feed_synthetic_flight
+from tools.cli import main
+
+
+def report_for(seconds=2.0, **overrides):
+    fw = FlightFirmware(FirmwareSettings.load().with_overrides(**overrides))
+    feed_synthetic_flight(fw, seconds)
+    return build_budget_report(fw, seconds)
+
+
+def test_default_configuration_fits():
+    r = report_for()
+    assert r["fits"] is True and r["problems"] == []
+    loop = r["loop"]
+    assert loop["cycles_budget"] == 40_000
+    assert 0 < loop["cycles_mean"] <= loop["cycles_max"] < 40_000
+    assert loop["overruns"] == 0
+    assert r["uart"]["baud_error_pct"] == pytest.approx(-3.5494)
+    assert r["uart"]["rx_bytes_per_s"] == 42 * 200
+    assert r["uart"]["capacity_bytes_per_s"] == pytest.approx(11111.1, abs=0.1)
+    assert 0 < r["sram_bytes"] < 2048
+    assert r["imu"]["good"] > 300
+
+
+def test_vnymr_ascii_at_200hz_does_not_fit_the_rx_line():
+    r = report_for(imu_format="ascii")
+    assert r["fits"] is False
+    assert r["uart"]["rx_bytes_per_s"] == 122 * 200
+    assert any(p.startswith("uart rx") and "24400 B/s" in p and "+119.6 %" in p
+               for p in r["problems"])
+
+
+def test_text_log_does_not_fit_the_tx_line():
+    r = report_for(log_form="text")
+    assert r["fits"] is False
+    assert r["uart"]["tx_bytes_per_s"] > r["uart"]["capacity_bytes_per_s"]
+    assert any(p.startswith("uart tx: the log needs") for p in r["problems"])
+    assert r["uart"]["log_records_dropped"] > 0
+
+
+def test_slow_cpu_does_not_fit_the_loop():
+    r = report_for(seconds=1.0, f_cpu_hz=1_000_000)
+    assert r["fits"] is False
+    assert r["loop"]["cycles_budget"] == 5000
+    assert any(p.startswith("loop:") for p in r["problems"])
+
+
+def test_cli_json(capsys):
+    assert main(["budget", "--seconds", "1", "--json"]) == 0
+    obj = json.loads(capsys.readouterr().out)
+    for key in ("cycles_budget", "cycles_mean", "cycles_max", "overruns"):
+        assert key in obj["loop"]
+    for key in ("baud_actual", "baud_error_pct", "rx_bytes_per_s", "tx_bytes_per_s",
+                "capacity_bytes_per_s"):
+        assert key in obj["uart"]
+    assert isinstance(obj["sram_bytes"], int) and obj["fits"] is True
+
+
+def test_cli_text_names_the_failure(capsys):
+    assert main(["budget", "--seconds", "1", "--imu-format", "ascii"]) == 0
+    out = capsys.readouterr().out
+    assert "fits: NO" in out and "uart rx" in out
+
+
+@pytest.mark.parametrize("argv", [["--fcpu", "abc"], ["--baud", "3000000"], ["--seconds", "-1"],
+                                  ["--imu-rate", "0"]])
+def test_bad_flags_one_line_exit_2(argv, capsys):
+    assert main(["budget", *argv]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and err.startswith("kaylion: error:")
