@@ -159,7 +159,8 @@ class FlightFirmware:
         )
         self.mixer_config = MixerConfig(s.battery_nominal_mv)
         self._pid_gains = {
-            axis: gains_from_decimal(*s.gains(axis), loop_hz=s.loop_hz)
+            axis: gains_from_decimal(*s.gains(axis), loop_hz=s.loop_hz,
+                                     scale=s.output_scale(axis))
             for axis in ("roll", "pitch", "yaw")
         }
         self._chan_index = {name: i for i, name in enumerate(s.channel_map)}
@@ -694,13 +695,18 @@ class FlightFirmware:
         failsafe = self.checks.state == 2
         # (4) control
         imu = self.imu
-        if enabled and not self._armed_prev:
+        if failsafe:
+            thr, ail, ele, rud = s.failsafe_throttle_us, 1500, 1500, 1500
+        # On arming, and while the throttle is still low (on the ground, where the integrators
+        # would wind up against the floor and the arming rudder would turn the heading
+        # setpoint), the PIDs restart and the heading setpoint follows the vehicle, as MultiWii
+        # and most hobby firmware do.
+        ground_idle = thr < s.arm_throttle_low_us
+        if enabled and (ground_idle or not self._armed_prev):
             for pid in self.pids.values():
                 pid.reset()
             self.mapper.reset_heading(imu.yaw if imu is not None else 0)
         self._armed_prev = enabled
-        if failsafe:
-            thr, ail, ele, rud = s.failsafe_throttle_us, 1500, 1500, 1500
         sp = self.mapper.update(thr, ail, ele, rud)
         if imu is not None:
             u_roll = self.pids["roll"].step(sp.roll_cdeg, imu.roll, imu.p)

@@ -127,8 +127,13 @@ class PidState:
         return PidState(-self.i_acc, -self.p_mv, -self.i_mv, -self.d_mv, -self.u_mv)
 
 
-def exact_gains(kp: str, ki: str, kd: str, *, loop_hz: int) -> ExactGains:
-    """Chapter gains (decimal strings, V/rad, V/(rad s), V/(rad/s)) in firmware units, exact."""
+def exact_gains(kp: str, ki: str, kd: str, *, loop_hz: int,
+                scale: Fraction | str = "1") -> ExactGains:
+    """Chapter gains (decimal strings, V/rad, V/(rad s), V/(rad/s)) in firmware units, exact.
+
+    `scale` multiplies all three (the firmware's output_scale settings: see
+    kaylion_firmware.toml for why the chapter's units need one).
+    """
     if loop_hz <= 0:
         raise FirmwareConfigError(f"loop_hz must be > 0, got {loop_hz}")
     try:
@@ -138,8 +143,14 @@ def exact_gains(kp: str, ki: str, kd: str, *, loop_hz: int) -> ExactGains:
     for name, g in (("kp", fkp), ("ki", fki), ("kd", fkd)):
         if g < 0:
             raise FirmwareConfigError(f"{name} must be >= 0, got {g}")
+    try:
+        k = Fraction(scale)
+    except (ValueError, ZeroDivisionError, TypeError) as err:
+        raise FirmwareConfigError(f"output scale not a ratio: {scale!r}: {err}") from err
+    if k <= 0:
+        raise FirmwareConfigError(f"output scale must be > 0, got {scale!r}")
     per_cdeg = PI / 18  # 1000 mV/V * pi/18000 rad/cdeg
-    return ExactGains(kp=fkp * per_cdeg, ki=fki * per_cdeg / loop_hz, kd=fkd)
+    return ExactGains(kp=k * fkp * per_cdeg, ki=k * fki * per_cdeg / loop_hz, kd=k * fkd)
 
 
 def _round_frac(x: Fraction) -> int:
@@ -149,13 +160,14 @@ def _round_frac(x: Fraction) -> int:
     return q if x >= 0 else -q
 
 
-def gains_from_decimal(kp: str, ki: str, kd: str, *, loop_hz: int) -> PidGains:
+def gains_from_decimal(kp: str, ki: str, kd: str, *, loop_hz: int,
+                       scale: Fraction | str = "1") -> PidGains:
     """Table 11.6 style decimal gains -> integer Q gains at the loop rate `loop_hz` (Hz).
 
     Exact (Fraction) conversion then one rounding to nearest. Raises FirmwareConfigError when
     a gain is negative, not a decimal, or large enough that a product overflows s32.
     """
-    ex = exact_gains(kp, ki, kd, loop_hz=loop_hz)
+    ex = exact_gains(kp, ki, kd, loop_hz=loop_hz, scale=scale)
     g = PidGains(
         kp_q16=_round_frac(ex.kp * (1 << KP_FRAC_BITS)),
         ki_q20=_round_frac(ex.ki * (1 << KI_FRAC_BITS)),

@@ -18,6 +18,7 @@ import re
 import tomllib
 from collections.abc import Mapping
 from dataclasses import dataclass
+from fractions import Fraction
 from importlib import resources
 from pathlib import Path
 from typing import Any
@@ -78,6 +79,15 @@ def _channel_map(value: Any) -> str | None:
     return None
 
 
+_RATIO = re.compile(r"^\d+(\.\d+)?(/[1-9]\d*)?$")
+
+
+def _ratio(value: Any) -> str | None:
+    if not isinstance(value, str) or not _RATIO.match(value) or Fraction(value) <= 0:
+        return f"must be a positive decimal or ratio string such as \"1/16\", got {value!r}"
+    return None
+
+
 def _gains(value: Any) -> str | None:
     if not isinstance(value, (list, tuple)) or len(value) != 3:
         return f"must be three decimal strings (kp, ki, kd), got {value!r}"
@@ -125,6 +135,8 @@ SETTINGS_SCHEMA: tuple[tuple[str, str, str, Any], ...] = (
     ("control", "max_yaw_rate_cdeg_s", "max_yaw_rate_cdeg_s", _int_range(0, 72000)),
     ("control", "pid_i_limit_mv", "pid_i_limit_mv", _int_range(1, 1023)),
     ("control", "pid_out_limit_mv", "pid_out_limit_mv", _int_range(1, 32767)),
+    ("control", "roll_pitch_output_scale", "roll_pitch_output_scale", _ratio),
+    ("control", "yaw_output_scale", "yaw_output_scale", _ratio),
     ("pwm", "prescaler", "pwm_prescaler", _one_of(*_PWM_PRESCALERS)),
     ("gains", "roll", "gains_roll", _gains),
     ("gains", "pitch", "gains_pitch", _gains),
@@ -176,6 +188,8 @@ class FirmwareSettings:
     max_yaw_rate_cdeg_s: int
     pid_i_limit_mv: int
     pid_out_limit_mv: int
+    roll_pitch_output_scale: str
+    yaw_output_scale: str
     pwm_prescaler: int
     gains_roll: tuple[str, str, str]
     gains_pitch: tuple[str, str, str]
@@ -256,6 +270,12 @@ class FirmwareSettings:
     def us_to_timer1_ticks(self, us: int) -> int:
         """A time in us as whole Timer1 ticks."""
         return us * self.f_cpu_hz // self.timer1_prescaler // 1_000_000
+
+    def output_scale(self, axis: str) -> Fraction:
+        """The factor from the chapter's gain units to the firmware's (kaylion_firmware.toml)."""
+        if axis not in _AXES:
+            raise FirmwareConfigError(f"{self.origin}: unknown axis {axis!r}")
+        return Fraction(self.yaw_output_scale if axis == "yaw" else self.roll_pitch_output_scale)
 
     def gains(self, axis: str) -> tuple[str, str, str]:
         """(kp, ki, kd) decimal strings of `axis` ("roll", "pitch" or "yaw")."""

@@ -8,8 +8,14 @@ no ground, no wind (the simulator adds those, plant/simulator.py).
 Note on signs, as printed: 11.15/11.16 give rotor i an angular momentum along +z_b (down) times
 (-1)^(i+1) (rotors 1, 3 clockwise seen from above, matching the text) and a reaction -J_r Omega_i_dot
 on the body; a rotor's drag torque on the body is then also along -z_b for rotors 1, 3, yet 11.13
-prints yaw = +Q1 - Q2 + Q3 - Q4. The chapter's sign is kept, since the firmware's yaw gains were
-tuned on that model; a sign flip would show as a yaw mixer sign in the firmware, not here.
+prints yaw = +Q1 - Q2 + Q3 - Q4. Physically a rotor's drag torque and its spin-up reaction act on
+the body the same way, so one of the two is a misprint. `derivatives()` keeps both as printed by
+default (`spin="as_printed"`). `spin="eq_11_13"` takes the spin directions 11.13 implies (rotors
+1 and 3 counter-clockwise seen from above), which flips the sign of the J_r terms of 11.15 and
+11.16 and makes the model self-consistent; the simulator uses it by default, because with the
+printed signs the spin-up reaction opposes the drag torque, the yaw actuator becomes
+non-minimum-phase (a right-half-plane zero at 2 k_Q Omega / J_r = 5.5 rad/s) and no yaw PID with
+the Table 11.6 shape can hold heading.
 
 plant/fastpath.py is the same model on plain floats with attitude as a unit quaternion (no Euler
 singularity), used by the RK4 stepper; tests hold it equal to this reference to 1e-12.
@@ -75,8 +81,20 @@ def rotor_forces(omega: np.ndarray, params: VehicleParams) -> tuple[np.ndarray, 
     return params.rotor.k_t * omega**2, params.rotor.k_q * omega**2
 
 
+SPIN_CONVENTIONS = {"as_printed": 1.0, "eq_11_13": -1.0}  # sign of the J_r terms of 11.15/11.16
+
+
+def spin_sign(spin: str) -> float:
+    """+1 for the chapter's printed 11.15/11.16, -1 for rotor spins consistent with 11.13."""
+    try:
+        return SPIN_CONVENTIONS[spin]
+    except KeyError:
+        raise StateError(f"spin: {spin!r} is not one of {', '.join(SPIN_CONVENTIONS)}") from None
+
+
 def rotor_moments(
-    omega: np.ndarray, omega_dot: np.ndarray, rates: np.ndarray, params: VehicleParams
+    omega: np.ndarray, omega_dot: np.ndarray, rates: np.ndarray, params: VehicleParams,
+    spin: str = "as_printed",
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """M_m (eq 11.13), M_gy (eq 11.15) and M_rt (eq 11.16), each N m in body axes."""
     thrust, torque = rotor_forces(omega, params)
@@ -90,7 +108,7 @@ def rotor_moments(
             q1 - q2 + q3 - q4,
         ]
     )
-    j_r = params.rotor.j_r_kg_m2
+    j_r = params.rotor.j_r_kg_m2 * spin_sign(spin)
     p, q, _ = rates
     w_sum = omega[0] - omega[1] + omega[2] - omega[3]
     m_gy = np.array([-j_r * q * w_sum, j_r * p * w_sum, 0.0])
@@ -104,8 +122,9 @@ def derivatives(
     omega: Sequence[float] | np.ndarray,
     omega_dot: Sequence[float] | np.ndarray,
     params: VehicleParams,
+    spin: str = "as_printed",
 ) -> np.ndarray:
-    """dx/dt of the chapter's model, eqs 11.1-11.16.
+    """dx/dt of the chapter's model, eqs 11.1-11.16 (`spin`: see the module docstring).
 
     x: [x, y, z, u, v, w, phi, theta, psi, p, q, r] (NED position m, body velocity m/s, Euler
     angles rad, body rates rad/s); omega: four rotor speeds (rad/s); omega_dot: their derivatives
@@ -134,7 +153,7 @@ def derivatives(
     )
     thrust, _ = rotor_forces(omega, params)  # 11.10, 11.11
     f_m = np.array([0.0, 0.0, -thrust.sum()])  # 11.12
-    m_m, m_gy, m_rt = rotor_moments(omega, omega_dot, rates, params)  # 11.13-11.16
+    m_m, m_gy, m_rt = rotor_moments(omega, omega_dot, rates, params, spin)  # 11.13-11.16
     force = f_g + f_m  # 11.6
     moment = m_m + m_gy + m_rt  # 11.6
 

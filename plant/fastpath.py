@@ -25,6 +25,7 @@ import math
 from collections.abc import Callable, Sequence
 
 from plant.battery import COULOMBS_PER_MAH
+from plant.dynamics import spin_sign
 from plant.params import VehicleParams
 from plant.power import make_supply_solver
 
@@ -41,10 +42,14 @@ FastDerivative = Callable[[Sequence[float], tuple], tuple[float, ...]]
 
 
 def make_fast_plant_derivative(
-    params: VehicleParams, fixed_supply_v: float | None = None
+    params: VehicleParams, fixed_supply_v: float | None = None, spin: str = "as_printed"
 ) -> FastDerivative:
-    """Build f(s, inputs) -> 18 derivatives, for a battery (default) or an ideal supply."""
+    """Build f(s, inputs) -> 18 derivatives, for a battery (default) or an ideal supply.
+
+    `spin` is `plant.dynamics`'s rotor spin convention for the J_r moment terms.
+    """
     rb, ro, mo, ba = params.rigid_body, params.rotor, params.motor, params.battery
+    j_r_moment = ro.j_r_kg_m2 * spin_sign(spin)
     inv_m = 1.0 / rb.mass_kg
     g = params.environment.gravity_m_s2
     jxx, jyy, jzz = rb.jxx_kg_m2, rb.jyy_kg_m2, rb.jzz_kg_m2
@@ -142,9 +147,9 @@ def make_fast_plant_derivative(
         s1, s2, s3, s4 = w1 * w1, w2 * w2, w3 * w3, w4 * w4
         t1, t2, t3, t4 = k_t * s1, k_t * s2, k_t * s3, k_t * s4
         w_sum = w1 - w2 + w3 - w4
-        mxx = lever * (t2 + t3 - t1 - t4) - j_r * q * w_sum + mx
-        myy = lever * (t1 + t2 - t3 - t4) + j_r * p * w_sum + my
-        mzz = k_q * (s1 - s2 + s3 - s4) - j_r * (wd1 - wd2 + wd3 - wd4) + mz
+        mxx = lever * (t2 + t3 - t1 - t4) - j_r_moment * q * w_sum + mx
+        myy = lever * (t1 + t2 - t3 - t4) + j_r_moment * p * w_sum + my
+        mzz = k_q * (s1 - s2 + s3 - s4) - j_r_moment * (wd1 - wd2 + wd3 - wd4) + mz
         return (
             r00 * u + r01 * v + r02 * w,
             r10 * u + r11 * v + r12 * w,

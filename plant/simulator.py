@@ -94,6 +94,7 @@ class Plant:
         omega0: Sequence[float] | None = None,
         soc0: float = 1.0,
         fixed_supply_v: float | None = None,
+        spin: str = "eq_11_13",
     ) -> None:
         dt_ns = round(dt_s * 1e9)
         if not (math.isfinite(dt_s) and dt_ns > 0 and abs(dt_ns - dt_s * 1e9) < 1e-3):
@@ -126,7 +127,8 @@ class Plant:
             self._s[3:6] = [0.0, 0.0, 0.0]
             self._s[10:13] = [0.0, 0.0, 0.0]
         self._out_cache: tuple[float, float] | None = None
-        self._f = make_fast_plant_derivative(params, fixed_supply_v)
+        self.spin = spin
+        self._f = make_fast_plant_derivative(params, fixed_supply_v, spin)
         self._supply = make_supply_solver(params)
 
     # --- inputs ---

@@ -121,9 +121,10 @@ finite = st.floats(allow_nan=False, allow_infinity=False)
     health=st.lists(st.floats(0.0, 1.0), min_size=4, max_size=4),
     soc=st.floats(0.01, 1.0),
     wind=st.booleans(),
+    spin=st.sampled_from(["as_printed", "eq_11_13"]),
 )
-def test_fast_path_equals_reference(params, pos, vel, phi, theta, psi, rates, omega, duties, health, soc, wind):
-    fast = make_fast_plant_derivative(params)
+def test_fast_path_equals_reference(params, pos, vel, phi, theta, psi, rates, omega, duties, health, soc, wind, spin):
+    fast = make_fast_plant_derivative(params, spin=spin)
     drives = [h * d for h, d in zip(health, duties, strict=True)]
     q = quaternion_from_euler(phi, theta, psi)
     s = [*pos, *vel, *q, *rates, *omega, soc]
@@ -133,7 +134,7 @@ def test_fast_path_equals_reference(params, pos, vel, phi, theta, psi, rates, om
     ocv = open_circuit_voltage_v(soc, ba.ocv_soc, ba.ocv_v)
     v, i, *wd = make_supply_solver(params)(ocv, ba.internal_resistance_ohm, omega, duties, drives)
     x = np.array([*pos, *vel, phi, theta, psi, *rates])
-    ref = derivatives(x, omega, wd, params)
+    ref = derivatives(x, omega, wd, params, spin)
     np.testing.assert_allclose(out[13:17], wd, rtol=1e-12, atol=1e-12)
     assert out[17] == pytest.approx(soc_rate_per_s(i, ba.capacity_mah, ba.usable_capacity_fraction), rel=1e-12, abs=1e-18)
     np.testing.assert_allclose(out[0:6], ref[0:6], rtol=1e-12, atol=1e-12)
@@ -143,3 +144,17 @@ def test_fast_path_equals_reference(params, pos, vel, phi, theta, psi, rates, om
     dq = np.imag(_quat_complex(phi + 1j * h * ref[6], theta + 1j * h * ref[7], psi + 1j * h * ref[8])) / h
     np.testing.assert_allclose(out[6:10], dq, rtol=1e-12, atol=1e-12)
     del v
+
+
+def test_eq_11_13_spin_makes_spin_up_reaction_agree_with_drag_torque(params):
+    """Rotor 1 speeding up: its drag torque (11.13) and its reaction (11.16) push yaw one way."""
+    from plant.dynamics import rotor_moments
+
+    omega = np.array([1500.0, 0.0, 0.0, 0.0])
+    omega_dot = np.array([1000.0, 0.0, 0.0, 0.0])
+    rates = np.zeros(3)
+    for spin, agree in (("eq_11_13", True), ("as_printed", False)):
+        m_m, _, m_rt = rotor_moments(omega, omega_dot, rates, params, spin)
+        assert bool(np.sign(m_m[2]) == np.sign(m_rt[2])) is agree
+    with pytest.raises(StateError):
+        rotor_moments(omega, omega_dot, rates, params, "sideways")

@@ -120,7 +120,7 @@ def _segments(params):
     ]
 
 
-def _reference_ode(params):
+def _reference_ode(params, spin):
     supply = make_supply_solver(params)
     ba = params.battery
 
@@ -128,18 +128,19 @@ def _reference_ode(params):
         omega = y[12:16]
         ocv = open_circuit_voltage_v(y[16], ba.ocv_soc, ba.ocv_v)
         v, i, *wd = supply(ocv, ba.internal_resistance_ohm, list(omega), duties, duties)
-        dx = derivatives(y[:12], omega, wd, params)
+        dx = derivatives(y[:12], omega, wd, params, spin)
         return np.concatenate([dx, wd, [soc_rate_per_s(i, ba.capacity_mah, ba.usable_capacity_fraction)]])
 
     return rhs
 
 
+@pytest.mark.parametrize("spin", ["as_printed", "eq_11_13"])
 @pytest.mark.parametrize("dt_s", [1e-3])
-def test_rk4_matches_solve_ivp_and_euler_form(params, dt_s):
+def test_rk4_matches_solve_ivp_and_euler_form(params, dt_s, spin):
     w = params.hover_omega_rad_s
     x0 = [0, 0, -2, 0.5, -0.2, 0.1, 0.05, -0.03, 0.2, 0.1, -0.1, 0.05]
-    sim = Plant(params, dt_s, ground=False, x0=x0, omega0=[w] * 4, soc0=0.9)
-    rhs = _reference_ode(params)
+    sim = Plant(params, dt_s, ground=False, x0=x0, omega0=[w] * 4, soc0=0.9, spin=spin)
+    rhs = _reference_ode(params, spin)
     y = np.array([*x0, w, w, w, w, 0.9])
     segs = _segments(params)
     max_att = 0.0
