@@ -176,6 +176,8 @@ class FlightFirmware:
         self.period_cycles = s.loop_period_cycles
         self._compa_period = s.timer1_ticks_per_loop * s.timer1_prescaler
         self._watchdog_cycles = s.imu_watchdog_periods * self.period_cycles
+        self._log_start_cycle = s.log_start_delay_ms * (s.f_cpu_hz // 1000)
+        self._log_tail_ticks = s.ms_to_timer1_ticks(s.log_tail_ms)
         self.reset()
 
     # ------------------------------------------------------------------------------ state
@@ -226,6 +228,8 @@ class FlightFirmware:
         self._ticks_done = 0
         self._cur: list | None = None
         self._armed_prev = False
+        self._disarmed_at: int | None = None
+        self._armed_prev_log = False
         self._late_prev = False
         self.compare = (0, 0, 0, 0)
         self.u = (0, 0, 0)
@@ -622,6 +626,8 @@ class FlightFirmware:
         late = self.now - last_put if self.now > last_put else 0
         first_put = times[0] if times else self.now
         hidden = last_put - (first_put if first_put > self._idle_since else self._idle_since)
+        if hidden < 0:  # bytes that waited in the ring through boot: none of the work hid
+            hidden = 0
         visible = cycles - hidden if cycles - hidden > 0 else 0
         if samples:
             tail = rx.finalize_cycles if hasattr(rx, "finalize_cycles") else 0
@@ -636,6 +642,9 @@ class FlightFirmware:
 
     def _boot_step(self, limit: int) -> bool:
         usart = self.usart
+        if self.now < self._log_start_cycle:  # setup() waits for the logger to come up
+            return self._service_until(min(limit, self._log_start_cycle),
+                                       lambda: False) or self.now < limit
         data = self._boot_pending
         n = usart.tx_enqueue(data, self.now)
         if n:
@@ -726,7 +735,15 @@ class FlightFirmware:
         pwm_cycles = self._pwm_cycles
         log_cycles = 0
         record = None
-        if self.logger.due():
+        if enabled:
+            self._disarmed_at = None
+        elif self._disarmed_at is None and self._armed_prev_log:
+            self._disarmed_at = now_ticks
+        self._armed_prev_log = enabled
+        log_now = s.log_when == "always" or enabled or (
+            self._disarmed_at is not None
+            and ((now_ticks - self._disarmed_at) & _U32) < self._log_tail_ticks)
+        if log_now and self.logger.due():
             flags = self.checks.flags(self.ppm.lost)
             if self.logger.dropped_since_last:
                 flags |= 1 << FLAG_BITS["log_dropped"]

@@ -129,6 +129,9 @@ SETTINGS_SCHEMA: tuple[tuple[str, str, str, Any], ...] = (
     ("log", "form", "log_form", _one_of("bin", "text")),
     ("log", "decimation", "log_decimation", _int_range(1, 10_000)),
     ("log", "layout", "log_layout", _one_of("default")),
+    ("log", "start_delay_ms", "log_start_delay_ms", _int_range(0, 60_000)),
+    ("log", "when", "log_when", _one_of("always", "armed")),
+    ("log", "tail_ms", "log_tail_ms", _int_range(0, 600_000)),
     ("control", "battery_nominal_mv", "battery_nominal_mv", _int_range(1000, 20_000)),
     ("control", "max_angle_cdeg", "max_angle_cdeg", _int_range(100, 9000)),
     ("control", "deadband_us", "deadband_us", _int_range(0, 400)),
@@ -182,6 +185,9 @@ class FirmwareSettings:
     log_form: str
     log_decimation: int
     log_layout: str
+    log_start_delay_ms: int
+    log_when: str
+    log_tail_ms: int
     battery_nominal_mv: int
     max_angle_cdeg: int
     deadband_us: int

@@ -79,7 +79,9 @@ def feed_synthetic_flight(firmware: FlightFirmware, seconds: float) -> dict[str,
     firmware.uart_rx_bytes(events)
     frames = []
     n_frames = end_ns // RX31D_FORMAT.frame_ns
-    arm_frames = int(ARM_SECONDS * 1e9) // RX31D_FORMAT.frame_ns
+    # the arming gesture starts once the firmware's loop runs (after its log start delay)
+    first_arm = (s.log_start_delay_ms * 1_000_000) // RX31D_FORMAT.frame_ns + 1
+    arm_frames = first_arm + int(ARM_SECONDS * 1e9) // RX31D_FORMAT.frame_ns
     for i in range(n_frames):
         sticks = {name: HOVER_US for name in s.channel_map}
         if i < arm_frames:

@@ -12,6 +12,13 @@ PKT = build_binary({"yaw_pitch_roll": (10.0, 1.0, -2.0), "angular_rate": (0.01, 
 FRAME_NS = RX31D_FORMAT.frame_ns
 
 
+def settings(**overrides):
+    """Defaults, but logging from reset and always, so loop behaviour is seen from t = 0
+    (the delayed, armed-only logging of the defaults has its own tests below)."""
+    return FirmwareSettings.load().with_overrides(log_start_delay_ms=0, log_when="always",
+                                                  **overrides)
+
+
 def imu(fw, t0_ns, t1_ns, period_ns=5_000_000):
     byte_ns = fw.usart.setting.byte_ns()
     events = []
@@ -39,7 +46,7 @@ def arm_then_hover(t):
 
 
 def test_arming_sequence_arms_and_motors_run():
-    fw = FlightFirmware()
+    fw = FlightFirmware(settings())
     imu(fw, 0, 3_000_000_000)
     ppm(fw, 0, 3_000_000_000, arm_then_hover)
     fw.run_until(1_000_000_000)
@@ -53,7 +60,7 @@ def test_arming_sequence_arms_and_motors_run():
 
 
 def test_ppm_loss_failsafe_then_disarm():
-    s = FirmwareSettings.load().with_overrides(failsafe_disarm_ms=500)
+    s = settings(failsafe_disarm_ms=500)
     fw = FlightFirmware(s)
     imu(fw, 0, 3_500_000_000)
     ppm(fw, 0, 2_000_000_000, arm_then_hover)
@@ -68,7 +75,7 @@ def test_ppm_loss_failsafe_then_disarm():
 
 
 def test_imu_loss_cuts_the_motors():
-    fw = FlightFirmware()
+    fw = FlightFirmware(settings())
     imu(fw, 0, 2_000_000_000)
     ppm(fw, 0, 3_000_000_000, arm_then_hover)
     fw.run_until(2_000_000_000)
@@ -80,7 +87,7 @@ def test_imu_loss_cuts_the_motors():
 
 
 def test_tiny_f_cpu_overruns_and_makes_ticks_late():
-    s = FirmwareSettings.load().with_overrides(f_cpu_hz=1_000_000, pacing="timer")
+    s = settings(f_cpu_hz=1_000_000, pacing="timer")
     fw = FlightFirmware(s)
     imu(fw, 0, 1_000_000_000)
     ppm(fw, 0, 1_000_000_000, arm_then_hover)
@@ -91,7 +98,7 @@ def test_tiny_f_cpu_overruns_and_makes_ticks_late():
 
 
 def test_default_loop_has_no_overruns_in_timer_pacing():
-    fw = FlightFirmware(FirmwareSettings.load().with_overrides(pacing="timer"))
+    fw = FlightFirmware(settings(pacing="timer"))
     imu(fw, 0, 1_000_000_000)
     ppm(fw, 0, 1_000_000_000, arm_then_hover)
     fw.run_until(100_000_000)
@@ -104,7 +111,7 @@ def test_default_loop_has_no_overruns_in_timer_pacing():
 
 
 def test_log_bytes_decode_and_windows_are_consistent():
-    fw = FlightFirmware()
+    fw = FlightFirmware(settings())
     imu(fw, 0, 2_000_000_000)
     ppm(fw, 0, 2_000_000_000, arm_then_hover)
     tx = []
@@ -122,14 +129,17 @@ def test_log_bytes_decode_and_windows_are_consistent():
     assert fw.logger.records - 1 <= len(good) <= fw.logger.records
     assert len(good) >= 380
     seqs = [r.values[0] for r in good]
-    assert seqs == list(range(len(seqs)))
+    # seq counts every record formatted; the only missing ones are the counted drops (the
+    # first record can find the TX ring still full of the boot header)
+    assert seqs == list(range(seqs[0], seqs[0] + len(seqs)))
+    assert seqs[0] == fw.logger.dropped
     assert good[-1].values[-1] & 1  # armed flag
 
 
 def test_same_inputs_same_bytes():
     outs = []
     for _ in range(2):
-        fw = FlightFirmware()
+        fw = FlightFirmware(settings())
         imu(fw, 0, 500_000_000)
         ppm(fw, 0, 500_000_000, arm_then_hover)
         o = fw.run_until(500_000_000)
@@ -138,7 +148,7 @@ def test_same_inputs_same_bytes():
 
 
 def test_pin_edges_follow_the_compare_values():
-    fw = FlightFirmware()
+    fw = FlightFirmware(settings())
     imu(fw, 0, 2_500_000_000)
     ppm(fw, 0, 2_500_000_000, arm_then_hover)
     out = fw.run_until(2_500_000_000)
@@ -151,7 +161,7 @@ def test_pin_edges_follow_the_compare_values():
 
 def test_fast_isr_path_equals_the_generic_scheduler(monkeypatch):
     def run():
-        fw = FlightFirmware()
+        fw = FlightFirmware(settings())
         imu(fw, 0, 600_000_000)
         ppm(fw, 0, 600_000_000, arm_then_hover)
         o = fw.run_until(600_000_000)
@@ -182,7 +192,7 @@ def test_settings_errors_name_file_key_and_reason(tmp_path):
     with pytest.raises(FirmwareConfigError, match=r"\[uart\]: unknown key"):
         load_settings(bad)
     with pytest.raises(FirmwareConfigError, match="unknown setting"):
-        FirmwareSettings.load().with_overrides(no_such=1)
+        settings(no_such=1)
 
 
 def test_sram_fits_and_grows_with_the_rings():
@@ -193,3 +203,34 @@ def test_sram_fits_and_grows_with_the_rings():
     big = sram_usage(s.with_overrides(rx_buffer_bytes=256, tx_buffer_bytes=256), 42)
     assert small.fits and big.total - small.total == 2 * (256 - 64)
     assert not sram_usage(s, 1900).fits
+
+
+def test_default_logging_waits_for_openlog_and_stops_after_disarm():
+    fw = FlightFirmware()  # defaults: header after 1 s, records while armed + 1 s tail
+    s = fw.settings
+    assert s.log_start_delay_ms == 1000 and s.log_when == "armed" and s.log_tail_ms == 1000
+
+    def sticks(t):
+        if 1_200_000_000 <= t < 2_700_000_000:
+            return {"thr": 1000, "rud": 2000}  # arm
+        if 3_000_000_000 <= t < 4_500_000_000:
+            return {"thr": 1000, "rud": 1000}  # disarm
+        return {"thr": 1000}
+
+    imu(fw, 0, 7_000_000_000)
+    ppm(fw, 0, 7_000_000_000, sticks)
+    early = fw.run_until(990_000_000)
+    assert early.tx == []  # nothing before the start delay
+    out = fw.run_until(7_000_000_000)
+    times = [t for t, _ in out.tx]
+    assert times[0] >= 1_000_000_000
+    data = bytes(b for _, b in out.tx)
+    header = data[: data.index(b"\r\n") + 2]
+    form, layout = parse_header(header)
+    records = [r for r in LogRecordFramer(layout, form).feed(data[len(header):])
+               if hasattr(r, "values")]
+    assert records
+    assert records[0].values[-1] & 1  # flags: armed
+    # after the disarm (held 1 s from 3.0 s) and the 1 s tail, the line is quiet
+    assert times[-1] < 5_700_000_000
+    assert fw.checks.state == DISARMED
