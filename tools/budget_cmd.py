@@ -270,7 +270,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--imu-rate", metavar="HZ", help="VN-100 output rate (default 200)")
     p.add_argument("--imu-format", choices=("binary", "ascii"), help="IMU output format")
     p.add_argument("--log-form", choices=("bin", "text"), help="log record form")
-    p.add_argument("--seconds", metavar="S", default="3", help="simulated seconds (default 3)")
+    p.add_argument("--seconds", metavar="S", default="4",
+                   help="simulated seconds, the first one the firmware's log start delay (default 4)")
     p.add_argument("--settings", metavar="TOML", help="firmware settings file (default packaged)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=_run)

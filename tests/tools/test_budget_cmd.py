@@ -10,7 +10,7 @@ from tools.budget_cmd import build_budget_report, feed_synthetic_flight
 from tools.cli import main
 
 
-def report_for(seconds=2.0, **overrides):
+def report_for(seconds=4.0, **overrides):
     fw = FlightFirmware(FirmwareSettings.load().with_overrides(**overrides))
     feed_synthetic_flight(fw, seconds)
     return build_budget_report(fw, seconds)
@@ -47,7 +47,7 @@ def test_text_log_does_not_fit_the_tx_line():
 
 
 def test_slow_cpu_does_not_fit_the_loop():
-    r = report_for(seconds=1.0, f_cpu_hz=1_000_000)
+    r = report_for(seconds=3.0, f_cpu_hz=1_000_000)
     assert r["fits"] is False
     assert r["loop"]["cycles_budget"] == 5000
     assert any(p.startswith("loop:") for p in r["problems"])
