@@ -6,6 +6,7 @@ from hypothesis import strategies as st
 
 from firmware_model.errors import FirmwareConfigError
 from firmware_model.flight import FlightFirmware
+from firmware_model.settings import FirmwareSettings
 from firmware_model.usart import Usart0, usart_setting_for
 
 
@@ -77,7 +78,7 @@ def test_bytes_at_line_rate_never_overrun():
 
 
 def test_tx_drains_at_the_byte_rate():
-    fw = FlightFirmware()
+    fw = FlightFirmware(FirmwareSettings.load().with_overrides(log_start_delay_ms=0))
     out = fw.run_until(60_000_000)  # boot writes the header line, back to back
     times = [t for t, _ in out.tx]
     header = fw.logger.header
