@@ -6,8 +6,14 @@ the simulated CPU cycles between two writes to GPIOR1 (see `tools/avr/kaylion_be
 harness builds the runner with the host C compiler once per build folder and each kernel with
 `avr-gcc -Os -mmcu=atmega328p`, then runs one firmware over a whole file of input vectors.
 
+`run_bench` is the kl_* bench convention (record 0 an empty bracket, then one record per
+vector, see `BenchRun`); `profile_kernel` runs the same bench under
+`tools/avr/simavr_profile.c`, which attributes every simulated cycle inside the brackets to
+its flash address, mapped to functions and mnemonics with avr-objdump. Builds are cached in
+the build folder by a digest of the command line, sources and headers.
+
 Needs the Debian packages gcc-avr, avr-libc, binutils-avr, simavr and libsimavr-dev, and a host
-C compiler; `missing_tools()` says which are absent.
+C compiler; `missing_tools()` says which are absent, `toolchain_versions()` what is installed.
 """
 
 from __future__ import annotations
@@ -20,6 +26,7 @@ from pathlib import Path
 
 BENCH_DIR = Path(__file__).resolve().parent / "avr"
 RUNNER_SOURCE = BENCH_DIR / "simavr_runner.c"
+PROFILE_SOURCE = BENCH_DIR / "simavr_profile.c"
 SIMAVR_INCLUDE = Path("/usr/include/simavr")
 AVR_LIBC_IO_H = Path("/usr/lib/avr/include/avr/io.h")
 INSTALL_HINT = "apt-get install -y gcc-avr avr-libc binutils-avr simavr libsimavr-dev gcc"
@@ -96,16 +103,18 @@ def _run(cmd: list[str], what: str) -> subprocess.CompletedProcess[bytes]:
     return proc
 
 
-def build_runner(build_dir: Path) -> Path:
-    """Compile the simavr bench runner into `build_dir` (reused while its source is unchanged)."""
+def build_runner(build_dir: Path, source: Path = RUNNER_SOURCE) -> Path:
+    """Compile the simavr bench runner into `build_dir` (reused while its source is unchanged).
+
+    `source` may name the profiling variant, PROFILE_SOURCE.
+    """
     build_dir.mkdir(parents=True, exist_ok=True)
-    digest = hashlib.sha256(RUNNER_SOURCE.read_bytes()).hexdigest()[:12]
-    runner = build_dir / f"simavr_runner-{digest}"
+    digest = hashlib.sha256(source.read_bytes()).hexdigest()[:12]
+    runner = build_dir / f"{source.stem}-{digest}"
     if not runner.exists():
         _run(
-            ["cc", "-O2", f"-I{SIMAVR_INCLUDE}", "-o", str(runner), str(RUNNER_SOURCE),
-             "-lsimavr"],
-            "building the simavr runner",
+            ["cc", "-O2", f"-I{SIMAVR_INCLUDE}", "-o", str(runner), str(source), "-lsimavr"],
+            f"building {source.name}",
         )
     return runner
 
@@ -119,15 +128,23 @@ def build_kernel(
     f_cpu_hz: int = 8_000_000,
     defines: dict[str, str] | None = None,
 ) -> Path:
-    """Compile and link `sources` with avr-gcc -Os into `build_dir/name.elf`."""
+    """Compile and link `sources` with avr-gcc -Os into `build_dir/name-<digest>.elf`.
+
+    The digest covers the command line, the sources and the bench headers, so a build is
+    reused while nothing it depends on changed.
+    """
     build_dir.mkdir(parents=True, exist_ok=True)
-    elf = build_dir / f"{name}.elf"
     flags = [f"-D{k}={v}" for k, v in (defines or {}).items()]
-    _run(
-        ["avr-gcc", "-Os", f"-mmcu={mcu}", f"-DF_CPU={f_cpu_hz}UL", "-std=gnu99", "-Wall",
-         f"-I{BENCH_DIR}", *flags, "-o", str(elf), *map(str, sources)],
-        f"avr-gcc for {name}",
-    )
+    cmd = ["avr-gcc", "-Os", f"-mmcu={mcu}", f"-DF_CPU={f_cpu_hz}UL", "-std=gnu99", "-Wall",
+           f"-I{BENCH_DIR}", *flags]
+    h = hashlib.sha256("\0".join(cmd + [str(s) for s in sources]).encode())
+    for dep in [*sources, *sorted(BENCH_DIR.glob("*.h"))]:
+        h.update(Path(dep).read_bytes())
+    elf = build_dir / f"{name}-{h.hexdigest()[:12]}.elf"
+    if not elf.exists():
+        tmp = elf.with_suffix(".tmp.elf")
+        _run([*cmd, "-o", str(tmp), *map(str, sources)], f"avr-gcc for {name}")
+        tmp.replace(elf)
     return elf
 
 
@@ -182,3 +199,68 @@ def run_bench(
     if records[0].output:
         raise AvrBenchError(f"{name}: the empty-bracket record carries output {records[0].output!r}")
     return BenchRun(records[0].cycles, tuple(records[1:]))
+
+
+@dataclass(frozen=True, slots=True)
+class ProfileLine:
+    """Cycles spent at one flash address inside the bench brackets, with its disassembly."""
+
+    address: int
+    function: str
+    mnemonic: str
+    executions: int
+    cycles: int
+
+
+def disassemble(elf: Path) -> dict[int, tuple[str, str]]:
+    """Flash byte address -> (function symbol, mnemonic) from `avr-objdump -d`."""
+    proc = _run(["avr-objdump", "-d", str(elf)], f"avr-objdump of {elf.name}")
+    table: dict[int, tuple[str, str]] = {}
+    function = "?"
+    for line in proc.stdout.decode(errors="replace").splitlines():
+        head = line.split()
+        if len(head) == 2 and head[1].startswith("<") and head[1].endswith(">:"):
+            function = head[1][1:-2]
+            continue
+        addr, sep, rest = line.partition(":\t")
+        if not sep:
+            continue
+        fields = rest.split("\t")
+        try:
+            a = int(addr.strip(), 16)
+        except ValueError:
+            continue
+        table[a] = (function, fields[1].strip() if len(fields) > 1 else "?")
+    return table
+
+
+def profile_kernel(
+    sources: list[Path], build_dir: Path, name: str, input_bytes: bytes, *,
+    mcu: str = "atmega328p", f_cpu_hz: int = 8_000_000, timeout_s: float = 300.0,
+    defines: dict[str, str] | None = None,
+) -> list[ProfileLine]:
+    """Run a kernel bench under simavr_profile.c: cycles per instruction inside the brackets."""
+    runner = build_runner(build_dir, PROFILE_SOURCE)
+    elf = build_kernel(sources, build_dir, name, mcu=mcu, f_cpu_hz=f_cpu_hz, defines=defines)
+    input_path = elf.with_suffix(".in")
+    input_path.write_bytes(input_bytes)
+    try:
+        proc = subprocess.run([str(runner), str(elf), str(input_path), mcu, str(f_cpu_hz)],
+                              capture_output=True, check=False, timeout=timeout_s)
+    except subprocess.TimeoutExpired as err:
+        raise AvrBenchError(f"simavr profile of {elf.name} exceeded {timeout_s} s") from err
+    if proc.returncode != 0:
+        raise AvrBenchError(f"simavr profile of {elf.name} failed (exit {proc.returncode})")
+    dis = disassemble(elf)
+    lines = []
+    for text in proc.stdout.decode().splitlines():
+        parts = text.split()
+        if len(parts) != 3 or text.startswith("Loaded "):
+            continue
+        try:
+            a, n, c = int(parts[0], 16), int(parts[1]), int(parts[2])
+        except ValueError as err:
+            raise AvrBenchError(f"unreadable profile line {text!r}") from err
+        fn, mnem = dis.get(a, ("?", "?"))
+        lines.append(ProfileLine(a, fn, mnem, n, c))
+    return lines

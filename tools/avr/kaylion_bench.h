@@ -14,6 +14,19 @@
 #define BENCH_STOP() (GPIOR1 = 2)
 #define BENCH_END_RECORD() (GPIOR1 = 3)
 
+/*
+ * The same start/stop markers as fixed instruction sequences that touch only r0
+ * (__tmp_reg__, free in inline asm): the compiler cannot hoist their constants into
+ * registers, so every bracket carries the same marker cost and the bench's empty bracket
+ * (built with the same macros) is exactly what to subtract.
+ */
+#define BENCH_START_EXACT()                                                                  \
+    __asm__ __volatile__("mov r0, __zero_reg__\n\tinc r0\n\tout %0, r0"                     \
+                         ::"I"(_SFR_IO_ADDR(GPIOR1)) : "memory")
+#define BENCH_STOP_EXACT()                                                                   \
+    __asm__ __volatile__("mov r0, __zero_reg__\n\tinc r0\n\tinc r0\n\tout %0, r0"            \
+                         ::"I"(_SFR_IO_ADDR(GPIOR1)) : "memory")
+
 static inline uint8_t bench_in_u8(void) { return GPIOR2; }
 static inline uint16_t bench_in_u16(void)
 {

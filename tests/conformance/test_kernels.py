@@ -1,0 +1,273 @@
+"""Every C kernel (tools/avr/kl_*.c) against the Python firmware model, on simavr.
+
+Outputs must be bit-exact on every vector; the cycles the model charges must be within 10 % of
+the measured cycles on every vector. Vectors: a few thousand seeded ones per kernel (edge cases
+mixed in), hypothesis-drawn batches, and the recorded-flight file when it exists.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from firmware_model.fixedpoint import CTYPE_RANGES
+from firmware_model.pid import PidGains, PidLimits, gains_from_decimal
+from tests.conformance.avr_required import require_avr_tools
+from tools.avr_conformance import (
+    CYCLE_TOLERANCE,
+    DEFAULT_SEED,
+    DEFAULT_VECTORS,
+    KD_Q16_MAX,
+    KERNELS,
+    KI_Q20_MAX,
+    KP_Q16_MAX,
+    LOG_CTYPES,
+    VN_SCALES,
+    KernelReport,
+    LogVector,
+    MixVector,
+    PidVector,
+    PpmEvent,
+    VnChunk,
+    all_vectors,
+    describe,
+    mix_in_domain,
+    profile_totals,
+    run_conformance,
+    vn_float_in_domain,
+    vn_packet,
+)
+
+require_avr_tools()
+
+pytestmark = pytest.mark.avr
+
+ROWS = ("pid", "mixer", "mixer_disarmed", "log_text", "log_bin", "vn100_rx", "ppm_isr",
+        "ppm_poll")
+
+# Why each row's cycle charge is off today (measured with this suite; see the report from
+# `python3 -m tools.avr_conformance`). The lead fixes the model's accounting; these then XPASS
+# and strict=True makes that visible.
+CYCLE_XFAIL = {
+    "pid": "PID_STEP_OPS charges 411; kl_pid_step measures 729..814: it misses the 18 call-saved "
+           "register push/pop (72) and stack frame (~20), the i_acc >> 20 that avr-gcc -Os "
+           "emits as a 20-iteration loop (~139, charged as 4 shift32_bit = 16), and the "
+           "pointer loads/stores and 32-bit moves around the three multiplies",
+    "mixer": "MIX_OPS charges 312; kl_mix measures 582..601: 4 x __mulhisi3 at ~45 each "
+             "(charged 36), push/pop of call-saved registers (60), the per-motor loop and "
+             "clamps (ALU ~190 vs 36 charged)",
+    "mixer_disarmed": "Mixer charges the armed total (312) when disarmed; the disarmed path "
+                      "measures 130",
+    "log_text": "FlightLogger text charges 12834..27532; measured 14570..30103 (up to 12 % over "
+                "for short records): Serial.write measures more than call_ret + ring_put + "
+                "cmp16 + branch per byte, plus per-field call/push/pop overhead",
+    "log_bin": "FlightLogger binary charges 2292; measured 2802 for every record: per byte the "
+               "Serial.write call and the CRC step cost ~12 cycles more than charged",
+    "vn100_rx": "Vn100BinaryReceiver charges ~28 per hunted byte and ~56 per packet byte; "
+                "measured ~60 and ~124 (Serial.read loop, the per-byte call into the receiver, "
+                "16-bit counters, state loads/stores); a resync (memmove of the held bytes, "
+                "re-examining them) measures 599..24661 against 240..5504 charged",
+    "ppm_isr": "PpmDecoder charges 107 per edge and 166 per sync gap; measured per path: first "
+               "77, unsynced 91, store 115, reject ~101, sync without a frame 97..101, sync "
+               "that accepts a frame 239 (the 7-word copy loop)",
+    "ppm_poll": "poll charges 42 idle / 82 new frame; measured idle 66, idle while lost 47, "
+                "loss 74, new frame 198 (the cli/sei 7-channel copy loop)",
+}
+
+
+@pytest.fixture(scope="module")
+def reports(avr_build_dir: Path) -> dict[str, KernelReport]:
+    out: dict[str, KernelReport] = {}
+    for kernel in KERNELS.values():
+        vectors = all_vectors(kernel, DEFAULT_VECTORS, DEFAULT_SEED)
+        for r in run_conformance(kernel, vectors, avr_build_dir):
+            out[r.name] = r
+    return out
+
+
+@pytest.mark.parametrize("row", ROWS)
+def test_bit_exact_on_every_vector(reports: dict[str, KernelReport], row: str) -> None:
+    r = reports[row]
+    assert r.bit_exact, describe(r)
+
+
+def test_every_kernel_has_thousands_of_vectors(reports: dict[str, KernelReport]) -> None:
+    assert set(reports) == set(ROWS)
+    per_kernel = {
+        "pid": reports["pid"].vectors,
+        "mixer": reports["mixer"].vectors + reports["mixer_disarmed"].vectors,
+        "ppm": reports["ppm_isr"].vectors + reports["ppm_poll"].vectors,
+        "logger": reports["log_text"].vectors + reports["log_bin"].vectors,
+    }
+    assert all(n >= DEFAULT_VECTORS for n in per_kernel.values()), per_kernel
+    # the byte stream is cut into at most DEFAULT_VECTORS chunks; most of them carry packets
+    assert reports["vn100_rx"].vectors >= DEFAULT_VECTORS * 0.95
+    assert {"packet", "resync", "bytes"} <= set(reports["vn100_rx"].paths)
+    # the generated edge cases actually reach the paths they are meant to
+    assert {"first", "store", "reject", "sync_accept", "sync_reject", "unsynced"} <= set(
+        reports["ppm_isr"].paths)
+    assert {"new_frame", "idle", "loss", "idle_lost"} <= set(reports["ppm_poll"].paths)
+
+
+@pytest.mark.parametrize(
+    "row", [pytest.param(r, marks=pytest.mark.xfail(strict=True, reason=CYCLE_XFAIL[r]))
+            if r in CYCLE_XFAIL else r for r in ROWS])
+def test_model_cycles_within_10_percent(reports: dict[str, KernelReport], row: str) -> None:
+    r = reports[row]
+    assert r.max_rel_diff <= CYCLE_TOLERANCE, describe(r)
+
+
+def test_measurements_are_net_of_a_measured_empty_bracket(
+        reports: dict[str, KernelReport]) -> None:
+    brackets = {r.empty_bracket_cycles for r in reports.values()}
+    # one marker macro in every bench: one bracket cost, and it is not zero
+    assert len(brackets) == 1 and min(brackets) > 0
+    # a real kernel costs far more than the markers
+    assert all(min(r.measured) > 10 * min(brackets) for r in reports.values())
+
+
+# ---- hypothesis-drawn batches: each example is one simavr run over a list of vectors ----
+
+HYP = settings(max_examples=8, deadline=None, derandomize=True,
+               suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
+
+_s16 = st.integers(-32768, 32767)
+
+
+@st.composite
+def pid_vector(draw: st.DrawFn) -> PidVector:
+    if draw(st.booleans()):
+        kp, ki, kd = draw(st.sampled_from([("1.60", "2.45", "0.51"), ("4.00", "0.75", "0.10")]))
+        gains = gains_from_decimal(kp, ki, kd, loop_hz=draw(st.sampled_from([50, 100, 200, 400])))
+    else:
+        gains = PidGains(draw(st.integers(0, KP_Q16_MAX)), draw(st.integers(0, KI_Q20_MAX)),
+                         draw(st.integers(0, KD_Q16_MAX)))
+    limits = PidLimits(draw(st.integers(1, 1023)), draw(st.integers(1, 32767)), draw(st.booleans()))
+    i_lim = limits.i_limit_mv << 20
+    return PidVector(gains, limits, draw(st.integers(-i_lim, i_lim)), draw(_s16), draw(_s16),
+                     draw(_s16))
+
+
+@st.composite
+def mix_vector(draw: st.DrawFn) -> MixVector:
+    v = MixVector(draw(st.integers(1000, 5000)), draw(st.integers(-32768, 32767)),
+                  draw(st.integers(-6000, 6000)), draw(st.integers(-6000, 6000)),
+                  draw(st.integers(-6000, 6000)), draw(st.booleans()))
+    return v if mix_in_domain(v) else MixVector(v.vbat_mv, v.throttle_mv, 0, 0, 0, v.armed)
+
+
+ppm_event = st.one_of(
+    st.builds(PpmEvent, st.just("capture"), st.integers(0, 0xFFFF)),
+    st.builds(PpmEvent, st.just("poll"), st.integers(0, 0xFFFF_FFFF)),
+)
+
+
+@HYP
+@given(st.lists(pid_vector(), min_size=1, max_size=150))
+def test_pid_bit_exact_hypothesis(avr_build_dir: Path, vectors: list[PidVector]) -> None:
+    rs = run_conformance(KERNELS["pid"], vectors, avr_build_dir)
+    assert all(r.bit_exact for r in rs), "\n".join(describe(r) for r in rs)
+
+
+@HYP
+@given(st.lists(mix_vector(), min_size=1, max_size=150))
+def test_mixer_bit_exact_hypothesis(avr_build_dir: Path, vectors: list[MixVector]) -> None:
+    rs = run_conformance(KERNELS["mixer"], vectors, avr_build_dir)
+    assert all(r.bit_exact for r in rs), "\n".join(describe(r) for r in rs)
+
+
+@HYP
+@given(st.lists(ppm_event, min_size=1, max_size=300))
+def test_ppm_bit_exact_hypothesis(avr_build_dir: Path, events: list[PpmEvent]) -> None:
+    # arbitrary captures and clock values: any order of edges and polls, the state must agree
+    rs = run_conformance(KERNELS["ppm"], events, avr_build_dir)
+    assert all(r.bit_exact for r in rs), "\n".join(describe(r) for r in rs)
+
+
+# ---- found discrepancies, kept as strict xfails for the lead ----
+
+@pytest.mark.xfail(strict=True, reason=(
+    "mixer.mix computes the motor sums in unbounded Python ints while its cost (MIX_OPS add16) "
+    "and kl_mixer.c use int16_t: with |roll|+|pitch|+|yaw| = 25451 mV the throttle reduction "
+    "drives t + diff below -32768 and the C sum wraps (motors 3 and 4). Exact only while "
+    "S + vbat <= 32767 and 2 S - vbat <= 32768 (tools.avr_conformance.mix_in_domain)"))
+def test_mixer_outside_int16_domain(avr_build_dir: Path) -> None:
+    v = MixVector(vbat_mv=1707, throttle_mv=-807, roll_mv=8806, pitch_mv=8916, yaw_mv=-7729)
+    assert not mix_in_domain(v)
+    rs = run_conformance(KERNELS["mixer"], [v], avr_build_dir)
+    assert rs[0].bit_exact, describe(rs[0])
+
+
+@pytest.mark.xfail(strict=True, reason=(
+    "vn100_rx documents NaN -> 0 and +inf / +overflow -> +32767 for sat16((int32_t)(f * S)); "
+    "avr-libc's __fixsfsi returns INT32_MIN (0x80000000) for NaN, +-inf and every "
+    "|f * S| >= 2^31, so the C gives -32768 for all three. In-range floats are bit-exact "
+    "(the float32 rounding of f * S matches avr-libc __mulsf3 on every vector)"))
+def test_vn100_out_of_int32_range(avr_build_dir: Path) -> None:
+    import struct
+
+    bits = [0x7F80_0000, 0x7FC0_0000, 0x7149_F2CA, 0, 0, 0, 0, 0, 0]  # +inf, NaN, 1e30
+    assert not any(vn_float_in_domain(b, sc) for b, sc in zip(bits[:3], VN_SCALES, strict=False))
+    pkt = vn_packet(struct.pack("<9I", *bits))
+    rs = run_conformance(KERNELS["vn100"], [VnChunk(pkt[:41]), VnChunk(pkt[41:])],
+                         avr_build_dir)
+    assert all(r.bit_exact for r in rs), "\n".join(describe(r) for r in rs)
+
+
+@st.composite
+def vn_stream(draw: st.DrawFn) -> list[VnChunk]:
+    """Packets with in-domain floats (or arbitrary garbage), cut into 1..41-byte chunks."""
+    import struct
+
+    data = bytearray()
+    for _ in range(draw(st.integers(1, 6))):
+        if draw(st.booleans()):
+            vals = [draw(st.floats(-3e5, 3e5, width=32)) for _ in range(9)]
+            pkt = bytearray(vn_packet(struct.pack("<9f", *vals)))
+            if draw(st.integers(0, 4)) == 0:
+                pkt[draw(st.integers(1, len(pkt) - 1))] ^= draw(st.integers(1, 255))
+            data += pkt
+        else:
+            data += draw(st.binary(min_size=1, max_size=60))
+    chunks, pos = [], 0
+    while pos < len(data):
+        k = draw(st.integers(1, 41))
+        chunks.append(VnChunk(bytes(data[pos:pos + k])))
+        pos += k
+    return chunks
+
+
+@HYP
+@given(vn_stream())
+def test_vn100_bit_exact_hypothesis(avr_build_dir: Path, chunks: list[VnChunk]) -> None:
+    rs = run_conformance(KERNELS["vn100"], chunks, avr_build_dir)
+    assert all(r.bit_exact for r in rs), "\n".join(describe(r) for r in rs)
+
+
+log_vector = st.builds(
+    LogVector, st.sampled_from(["text", "bin"]), st.integers(0, 0xFFFF),
+    st.tuples(*(st.integers(*CTYPE_RANGES[t]) for t in LOG_CTYPES)))
+
+
+@HYP
+@given(st.lists(log_vector, min_size=1, max_size=60))
+def test_logger_bit_exact_hypothesis(avr_build_dir: Path, vectors: list[LogVector]) -> None:
+    rs = run_conformance(KERNELS["logger"], vectors, avr_build_dir)
+    assert all(r.bit_exact for r in rs), "\n".join(describe(r) for r in rs)
+
+
+@pytest.mark.parametrize("name", ["mixer", "ppm"])
+def test_profiler_accounts_for_every_measured_cycle(avr_build_dir: Path, name: str) -> None:
+    # the per-instruction profile (tools/avr/simavr_profile.c) and the bracket counter agree
+    kernel = KERNELS[name]
+    vectors = all_vectors(kernel, 300, DEFAULT_SEED)
+    reports = run_conformance(kernel, vectors, avr_build_dir)
+    measured = sum(sum(r.measured) - r.added_cycles * r.vectors for r in reports)
+    bracket = reports[0].empty_bracket_cycles
+    totals = profile_totals(kernel, vectors, avr_build_dir)
+    # one empty bracket per vector, and the bench's own leading empty bracket
+    assert sum(sum(c.values()) for c in totals.values()) == measured + bracket * (len(vectors) + 1)
+    assert any(fn.startswith("kl_") or fn.startswith("__vector") for fn in totals)
