@@ -14,15 +14,18 @@ from firmware_model import FirmwareModelError
 from hil_bridge import BridgeError
 from plant import PlantError
 from protocols import ProtocolError
+from tools.scenario import ScenarioError
 
 # The subcommand modules, in the order `kaylion --help` lists them.
 SUBCOMMAND_MODULES = (
+    "tools.fly_cmd",
     "tools.plant_cmd",
     "tools.budget_cmd",
 )
 
 # What a user may fix by editing an input: one clear line and this exit code.
-USER_ERRORS = (PlantError, ProtocolError, FirmwareModelError, BridgeError, OSError)
+USER_ERRORS = (PlantError, ProtocolError, FirmwareModelError, BridgeError, ScenarioError,
+               OSError)
 EXIT_USER_ERROR = 2
 
 
