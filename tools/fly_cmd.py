@@ -19,9 +19,12 @@ import time
 from pathlib import Path
 from typing import Any
 
+from firmware_model.checks import FLAG_BITS
+from protocols.logrecord import decode_card
 from tools.budget_cmd import build_budget_report
 from tools.cosim.flight import Flight, FlightResult
 from tools.cosim.openlog_device import EEPROM_BYTES, SdCard
+from tools.cosim.outcome import find_crash, truth_array
 from tools.scenario import ScenarioError, builtin_scenarios, load_scenario
 
 EEPROM_FILE = "openlog_eeprom.bin"
@@ -93,12 +96,43 @@ def flight_budget(result: FlightResult, seconds: float) -> dict[str, Any]:
                           "frames_suppressed": result.ppm_tx.frames_suppressed}
     report["log_records_dropped"] = fw.logger.dropped
     report["rx_overruns"] = fw.usart.rx_dor + fw.usart.rx_ring_drops
+    report["flight"] = flight_outcome(result)
     for name, v in report["links"].items():
         if not (v["data_ok"] and v["stop_ok"]):
             report["fits"] = False
             report["problems"].append(f"uart link {name}: bytes misread "
                                       f"(receiver {v['rate_error_ppm'] / 1e4:+.2f} % off)")
     return report
+
+
+def flight_outcome(result: FlightResult) -> dict[str, Any]:
+    """Crash, altitude and what the card says about this flight's log."""
+    tr = truth_array(result.truth, result.truth_columns)
+    crash = find_crash(tr)
+    logs = {name: data for name, data in result.card.items() if name.startswith("LOG")}
+    card = decode_card(sorted(logs.items()))
+    mine = [r for r in card.records if r.file == result.log_name]
+    flags = [r.values[-1] for r in mine]
+
+    def count(bit: str) -> int:
+        return sum(1 for f in flags if f >> FLAG_BITS[bit] & 1)
+
+    stats = [f for f in card.flights if f.file == result.log_name]
+    return {
+        "crash": None if crash is None else {"t_s": crash.t_s, "reason": crash.reason},
+        "max_altitude_m": float(-tr["z"].min()),
+        "airborne_s": float(((-tr["z"]) > 0.05).sum() / 100.0),
+        "log_records_on_card": len(mine),
+        "records_armed": count("armed"),
+        "records_failsafe": count("failsafe"),
+        "records_ppm_lost": count("ppm_lost"),
+        "records_imu_lost": count("imu_lost"),
+        "records_log_dropped_flag": count("log_dropped"),
+        "card_seq_gaps": sum(f.seq_gaps for f in stats),
+        "card_missing_records": sum(f.missing_records for f in stats),
+        "card_crc_failures": sum(f.crc_failures for f in stats),
+        "card_bytes_skipped": sum(f.bytes_skipped for f in stats),
+    }
 
 
 def _verdict(v) -> dict[str, Any]:
@@ -131,12 +165,22 @@ def summarise(result: FlightResult, budget: dict[str, Any], wall_s: float) -> li
         f"OpenLog wrote {ol['recorded']} of {ol['received']} bytes to {ol['log_file']} "
         f"(ring-full {ol['dropped_ring_full']}, wrong baud {ol['dropped_wrong_baud']}, "
         f"unsynced at power-off {ol['lost_unsynced']})",
+        _crash_line(budget["flight"]),
+        f"card: {budget['flight']['log_records_on_card']} records decode from {ol['log_file']}, "
+        f"{budget['flight']['records_failsafe']} in failsafe, "
+        f"{budget['flight']['card_missing_records']} missing, "
+        f"{budget['flight']['card_crc_failures']} CRC failures",
         f"budget: loop {budget['loop']['cycles_mean']:.0f} mean / {budget['loop']['cycles_max']} "
         f"max of {budget['loop']['cycles_budget']} cycles, fits: "
         f"{'yes' if budget['fits'] else 'NO'}",
     ]
     lines += [f"  - {p}" for p in budget["problems"]]
     return lines
+
+
+def _crash_line(flight: dict[str, Any]) -> str:
+    crash = flight["crash"]
+    return "crash: none" if crash is None else f"CRASH at {crash['t_s']:.2f} s: {crash['reason']}"
 
 
 class _Progress:

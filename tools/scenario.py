@@ -99,6 +99,7 @@ class Pilot:
     ki_us_per_m_s: float = 60.0
     kd_us_per_m_s: float = 120.0
     hover_us: float | None = None  # throttle feed-forward; None: from the vehicle's trim
+    add_sticks: bool = False  # add the throttle stick's offset from rest (e.g. a chirp)
 
     def target_m(self, t_s: float) -> float:
         return _interpolate(self.altitude_m, t_s)
@@ -353,6 +354,7 @@ def _pilot(source: str, table: dict[str, Any]) -> Pilot:
         ki_us_per_m_s=r.get("ki_us_per_m_s", float, 60.0, lo=0.0, hi=1e4),
         kd_us_per_m_s=r.get("kd_us_per_m_s", float, 120.0, lo=0.0, hi=1e4),
         hover_us=r.get("hover_us", float, None, lo=STICK_MIN_US, hi=STICK_MAX_US),
+        add_sticks=r.get("add_sticks", bool, False),
     )
     r.finish()
     return pilot

@@ -1,0 +1,15 @@
+"""Emulated flights shared by the fly tests: each scenario flown once per test session."""
+
+from functools import cache
+
+from tools.cosim.flight import Flight, FlightResult
+from tools.fly_cmd import flight_budget
+from tools.scenario import load_scenario
+
+
+@cache
+def flown(name: str, seed: int | None = None, duration_s: float | None = None):
+    """(result, budget) of a built-in scenario."""
+    flight = Flight(load_scenario(name), seed=seed, duration_s=duration_s)
+    result: FlightResult = flight.run()
+    return result, flight_budget(result, flight.duration_ns / 1e9)

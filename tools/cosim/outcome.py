@@ -1,0 +1,138 @@
+"""What a flight did, from its truth, sticks and card: the figures the summary, the tests and the
+README's reproductions of the chapter's results are made of.
+
+- `crash`: the vehicle tipped past 60 deg in the air or hit the ground faster than 1.5 m/s
+  (either wrecks a 40 g airframe's props) [thresholds are kaylion's, not the chapter's].
+- `settling_time_s`: after a disturbance, the time until every Euler angle stays within a band
+  and every body rate within another (Fig. 11.8: "attenuated to zero within 5 s").
+- `frequency_response`: the transfer function from an input to an output series estimated with
+  Welch cross-spectral densities (scipy.signal.csd / welch), with its coherence, for the
+  chirp experiments (Fig. 11.10, 11.11); `bandwidth_hz` is where the gain falls 3 dB below its
+  low-frequency level.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from scipy import signal
+
+CRASH_TILT_DEG = 60.0
+CRASH_IMPACT_M_S = 1.5
+AIRBORNE_M = 0.05
+
+
+@dataclass(frozen=True)
+class Crash:
+    t_s: float
+    reason: str
+
+
+def truth_array(truth: Sequence[Sequence[float]], columns: Sequence[str]) -> dict[str, np.ndarray]:
+    arr = np.asarray(truth, dtype=float)
+    return {name: arr[:, i] for i, name in enumerate(columns)}
+
+
+def find_crash(tr: dict[str, np.ndarray]) -> Crash | None:
+    """The first moment the flight was lost, or None."""
+    t, z = tr["t"], tr["z"]
+    tilt = np.degrees(np.maximum(np.abs(tr["phi"]), np.abs(tr["theta"])))
+    airborne = -z > AIRBORNE_M
+    over = np.nonzero(airborne & (tilt > CRASH_TILT_DEG))[0]
+    first = (float(t[over[0]]), f"tilted {tilt[over[0]]:.0f} deg in the air") if over.size else None
+    vz = np.gradient(z, t) if len(t) > 2 else np.zeros_like(z)
+    landed = np.nonzero((~airborne[1:]) & airborne[:-1])[0] + 1
+    for i in landed:
+        # the plant stops the vehicle at touchdown, so the descent rate is the one just before
+        speed = float(np.max(vz[max(0, i - 5):i])) if i > 0 else 0.0
+        if speed > CRASH_IMPACT_M_S and (first is None or t[i] < first[0]):
+            first = (float(t[i]), f"hit the ground at {speed:.1f} m/s")
+            break
+    return Crash(*first) if first else None
+
+
+def settling_time_s(tr: dict[str, np.ndarray], after_s: float, angle_band_deg: float = 0.5,
+                    rate_band_rad_s: float = 0.02) -> float | None:
+    """Seconds from `after_s` until angles and rates stay inside their bands (None: never)."""
+    t = tr["t"]
+    ok = ((np.degrees(np.abs(tr["phi"])) < angle_band_deg)
+          & (np.degrees(np.abs(tr["theta"])) < angle_band_deg)
+          & (np.abs(tr["p"]) < rate_band_rad_s) & (np.abs(tr["q"]) < rate_band_rad_s)
+          & (np.abs(tr["r"]) < rate_band_rad_s))
+    idx = np.nonzero(t >= after_s)[0]
+    if idx.size == 0:
+        return None
+    bad = np.nonzero(~ok[idx])[0]
+    if bad.size == 0:
+        return 0.0
+    last_bad = idx[bad[-1]]
+    if last_bad + 1 >= len(t):
+        return None
+    return float(t[last_bad + 1] - after_s)
+
+
+def heading_settling_time_s(tr: dict[str, np.ndarray], after_s: float, band_deg: float = 1.0,
+                            reference_deg: float | None = None) -> float | None:
+    """Seconds from `after_s` until yaw stays within `band_deg` of where it settles."""
+    t = tr["t"]
+    psi = np.degrees(np.unwrap(tr["psi"]))
+    idx = np.nonzero(t >= after_s)[0]
+    if idx.size == 0:
+        return None
+    final = psi[idx[-1]] if reference_deg is None else reference_deg
+    bad = np.nonzero(np.abs(psi[idx] - final) > band_deg)[0]
+    if bad.size == 0:
+        return 0.0
+    last_bad = idx[bad[-1]]
+    return None if last_bad + 1 >= len(t) else float(t[last_bad + 1] - after_s)
+
+
+@dataclass(frozen=True)
+class FrequencyResponse:
+    f_hz: np.ndarray
+    gain: np.ndarray  # |H|, output units per input unit
+    phase_deg: np.ndarray
+    coherence: np.ndarray
+
+
+def frequency_response(u: np.ndarray, y: np.ndarray, fs_hz: float,
+                       segment_s: float = 10.0) -> FrequencyResponse:
+    """H(f) = P_uy / P_uu from Welch estimates, with the coherence of u and y."""
+    nper = int(segment_s * fs_hz)
+    nper = min(nper, len(u))
+    u = u - np.mean(u)
+    y = y - np.mean(y)
+    f, puu = signal.welch(u, fs=fs_hz, nperseg=nper)
+    _, puy = signal.csd(u, y, fs=fs_hz, nperseg=nper)
+    _, coh = signal.coherence(u, y, fs=fs_hz, nperseg=nper)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        h = puy / puu
+    return FrequencyResponse(f, np.abs(h), np.degrees(np.angle(h)), coh)
+
+
+def bandwidth_hz(fr: FrequencyResponse, f_lo: float, f_hi: float,
+                 min_coherence: float = 0.8) -> float | None:
+    """First frequency above the reference band where the gain is 3 dB under its mean there.
+
+    The reference is the mean gain over [f_lo, 2 f_lo]; only coherent bins (>= min_coherence)
+    between f_lo and f_hi count.
+    """
+    keep = (fr.f_hz >= f_lo) & (fr.f_hz <= f_hi) & (fr.coherence >= min_coherence)
+    f, g = fr.f_hz[keep], fr.gain[keep]
+    ref_band = f <= 2 * f_lo
+    if not ref_band.any():
+        return None
+    ref = float(np.mean(g[ref_band]))
+    below = np.nonzero((g < ref / math.sqrt(2.0)) & (f > 2 * f_lo))[0]
+    return float(f[below[0]]) if below.size else None
+
+
+def resample(t_src: np.ndarray, v_src: np.ndarray, t: np.ndarray, hold: bool = False) -> np.ndarray:
+    """`v_src` at times `t`: linear, or the last value held (for stick frames)."""
+    if hold:
+        idx = np.searchsorted(t_src, t, side="right") - 1
+        return v_src[np.clip(idx, 0, len(v_src) - 1)]
+    return np.interp(t, t_src, v_src)

@@ -1,0 +1,227 @@
+"""`kaylion results`: reproduce the chapter's results (SEED_FACTS "Results") on emulated flights.
+
+    kaylion results [a b c d e] [--plots DIR] [--json] [--full-endurance]
+
+(a) Fig. 11.8: with the Table 11.6 gains the vehicle is stable and a disturbance settles within
+    5 s: the `disturbance` scenario's moment kick, time until angles are within 0.5 deg and rates
+    within 0.02 rad/s for good.
+(b) Fig. 11.10: the `elevator_chirp` scenario; the pitch angle and pitch rate response to the
+    pitch setpoint the elevator stick commands, estimated from the flight (scipy.signal Welch
+    cross-spectra), with the frequency where pitch falls 3 dB below its low-frequency gain.
+(c) Fig. 11.11: the `throttle_chirp` scenario; the heave (vertical acceleration) response to the
+    throttle channel and its -3 dB bandwidth; the chapter saw the heave follow up to about 1 Hz.
+(d) Flight duration about 8 minutes: hover endurance of the vehicle model to the 3.4 V cutoff
+    (plant.calibration.hover_endurance_s), or with --full-endurance the `battery_endurance`
+    scenario flown until the vehicle can no longer hold 1 m.
+(e) At 200 Hz, VN-100 binary at 115200 baud, 8 MHz: the loop's worst tick against its 40,000
+    cycles and the UART load, from the `hover` flight's budget.
+Each figure is computed here from the flight; nothing is typed in.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+import plant
+from plant.calibration import hover_endurance_s
+from tools.cosim.flight import Flight, FlightResult
+from tools.cosim.outcome import (
+    bandwidth_hz,
+    find_crash,
+    frequency_response,
+    resample,
+    settling_time_s,
+    truth_array,
+)
+from tools.fly_cmd import flight_budget
+from tools.scenario import load_scenario
+
+ALL = ("a", "b", "c", "d", "e")
+
+
+def fly(name: str, duration_s: float | None = None) -> tuple[FlightResult, dict[str, Any]]:
+    flight = Flight(load_scenario(name), duration_s=duration_s)
+    result = flight.run()
+    return result, flight_budget(result, flight.duration_ns / 1e9)
+
+
+def _sticks(result: FlightResult) -> dict[str, np.ndarray]:
+    arr = np.asarray(result.sticks, dtype=float)
+    names = ("t",) + tuple(result.firmware.settings.channel_map)
+    return {n: arr[:, i] for i, n in enumerate(names[: arr.shape[1]])}
+
+
+def result_a(plots: Path | None = None) -> dict[str, Any]:
+    result, _ = fly("disturbance")
+    tr = truth_array(result.truth, result.truth_columns)
+    kick = next(d for d in result.scenario.disturbances if d.kind == "kick")
+    settle = settling_time_s(tr, kick.start_s + kick.duration_s)
+    window = (tr["t"] >= kick.start_s) & (tr["t"] < kick.start_s + 5)
+    peak_deg = float(np.degrees(np.max(np.abs(np.stack([tr["phi"], tr["theta"]])[:, window]))))
+    out = {"result": "a", "scenario": "disturbance", "settling_time_s": settle,
+           "peak_tilt_deg": peak_deg, "crash": find_crash(tr) is not None,
+           "within_5_s": settle is not None and settle <= 5.0}
+    if plots is not None:
+        from tools import plots as pl
+
+        t = tr["t"]
+        pl.time_series(plots / "result_a_disturbance.png", t, {
+            "Euler angles (deg)": {"roll": np.degrees(tr["phi"]), "pitch": np.degrees(tr["theta"]),
+                                   "yaw": np.degrees(tr["psi"])},
+            "body rates (rad/s)": {"p": tr["p"], "q": tr["q"], "r": tr["r"]},
+        }, title=f"Fig. 11.8 reproduced: moment kick at {kick.start_s:.1f} s",
+            xlim=(kick.start_s - 1, kick.start_s + 8))
+    return out
+
+
+def _chirp_window(result: FlightResult, channel: str) -> tuple[float, float]:
+    seg = next(s for s in result.scenario.sticks if s.channel == channel and s.kind == "chirp")
+    return seg.start_s, seg.end_s
+
+
+def result_b(plots: Path | None = None) -> dict[str, Any]:
+    result, _ = fly("elevator_chirp")
+    tr = truth_array(result.truth, result.truth_columns)
+    st = _sticks(result)
+    s = result.firmware.settings
+    t0, t1 = _chirp_window(result, "elevator")
+    t = tr["t"][(tr["t"] >= t0) & (tr["t"] < t1)]
+    ele = resample(st["t"], st["ele"], t, hold=True)
+    # the firmware's stick map: +-500 us is +-max_angle (deadband aside), in rad
+    sp = np.radians((ele - 1500.0) * s.max_angle_cdeg / 500.0 / 100.0)
+    theta = np.interp(t, tr["t"], tr["theta"])
+    q = np.interp(t, tr["t"], tr["q"])
+    fs = 100.0
+    fr_angle = frequency_response(sp, theta, fs)
+    fr_rate = frequency_response(sp, q, fs)
+    f0 = next(x for x in result.scenario.sticks if x.kind == "chirp").params["f0_hz"]
+    f1 = next(x for x in result.scenario.sticks if x.kind == "chirp").params["f1_hz"]
+    bw = bandwidth_hz(fr_angle, max(f0, 0.1), f1)
+
+    def at(fr, f):
+        i = int(np.argmin(np.abs(fr.f_hz - f)))
+        return {"f_hz": float(fr.f_hz[i]), "gain": float(fr.gain[i]),
+                "phase_deg": float(fr.phase_deg[i]), "coherence": float(fr.coherence[i])}
+
+    out = {"result": "b", "scenario": "elevator_chirp", "pitch_bandwidth_hz": bw,
+           "pitch_per_setpoint": [at(fr_angle, f) for f in (0.3, 1.0, 2.0, 3.0)],
+           "rate_per_setpoint_rad_s_per_rad": [at(fr_rate, f) for f in (0.3, 1.0, 2.0, 3.0)],
+           "crash": find_crash(tr) is not None}
+    if plots is not None:
+        from tools import plots as pl
+
+        pl.time_series(plots / "result_b_elevator_chirp.png", t, {
+            "pitch (deg)": {"setpoint": np.degrees(sp), "pitch": np.degrees(theta)},
+            "pitch rate (rad/s)": {"q": q},
+        }, title="Fig. 11.10 reproduced: elevator chirp")
+        keep = (fr_angle.f_hz >= f0) & (fr_angle.f_hz <= f1)
+        pl.bode(plots / "result_b_pitch_bode.png", fr_angle.f_hz[keep],
+                {"pitch / setpoint": (fr_angle.gain[keep], fr_angle.phase_deg[keep])},
+                title="Pitch response to the elevator chirp")
+    return out
+
+
+def result_c(plots: Path | None = None) -> dict[str, Any]:
+    result, _ = fly("throttle_chirp")
+    tr = truth_array(result.truth, result.truth_columns)
+    st = _sticks(result)
+    t0, t1 = _chirp_window(result, "throttle")
+    t = tr["t"][(tr["t"] >= t0) & (tr["t"] < t1)]
+    thr = resample(st["t"], st["thr"], t, hold=True)
+    up = -np.interp(t, tr["t"], tr["z"])
+    accel_up = np.gradient(np.gradient(up, t), t)
+    fs = 100.0
+    fr_acc = frequency_response(thr, accel_up, fs)
+    fr_pos = frequency_response(thr, up, fs)
+    seg = next(x for x in result.scenario.sticks if x.kind == "chirp")
+    f0, f1 = seg.params["f0_hz"], seg.params["f1_hz"]
+    bw = bandwidth_hz(fr_acc, max(f0, 0.2), f1)
+    motor_bw = 1.0 / (2 * math.pi * plant.load_vehicle().motor.t_m_s)
+    out = {"result": "c", "scenario": "throttle_chirp", "heave_bandwidth_hz": bw,
+           "motor_bandwidth_hz": motor_bw, "crash": find_crash(tr) is not None,
+           "heave_accel_gain_m_s2_per_us": [
+               {"f_hz": float(fr_acc.f_hz[i]), "gain": float(fr_acc.gain[i]),
+                "coherence": float(fr_acc.coherence[i])}
+               for i in (int(np.argmin(np.abs(fr_acc.f_hz - f))) for f in (0.3, 1.0, 2.0, 3.0))]}
+    if plots is not None:
+        from tools import plots as pl
+
+        keep = (fr_acc.f_hz >= f0) & (fr_acc.f_hz <= f1)
+        pl.bode(plots / "result_c_heave_bode.png", fr_acc.f_hz[keep], {
+            "heave accel / throttle": (fr_acc.gain[keep], fr_acc.phase_deg[keep]),
+            "height / throttle": (fr_pos.gain[keep], fr_pos.phase_deg[keep]),
+        }, title="Fig. 11.11 reproduced: throttle chirp")
+    return out
+
+
+def result_d(full: bool = False) -> dict[str, Any]:
+    params = plant.load_vehicle()
+    out = {"result": "d", "model_hover_endurance_s": hover_endurance_s(params)}
+    if full:
+        result, _ = fly("battery_endurance")
+        tr = truth_array(result.truth, result.truth_columns)
+        held = np.nonzero((-tr["z"] > 0.8) & (tr["t"] > 6.0))[0]
+        out["flown_endurance_s"] = float(tr["t"][held[-1]] - 6.0) if held.size else 0.0
+        out["final_soc"] = float(tr["soc"][-1])
+    return out
+
+
+def result_e() -> dict[str, Any]:
+    _, budget = fly("hover")
+    loop, uart = budget["loop"], budget["uart"]
+    return {"result": "e", "cycles_budget": loop["cycles_budget"],
+            "cycles_mean": loop["cycles_mean"], "cycles_max": loop["cycles_max"],
+            "margin_pct": 100 * (1 - loop["cycles_max"] / loop["cycles_budget"]),
+            "overruns": loop["overruns"], "rx_load_pct": 100 * uart["rx_bytes_per_s"]
+            / uart["capacity_bytes_per_s"], "tx_load_pct": 100 * uart["tx_bytes_per_s"]
+            / uart["capacity_bytes_per_s"], "fits": budget["fits"]}
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    p = subparsers.add_parser("results", help="reproduce the chapter's results (a)-(e)",
+                              description=__doc__.split("\n\n")[0])
+    p.add_argument("which", nargs="*", choices=ALL, default=[],
+                   help="which results (default all)")
+    p.add_argument("--plots", type=Path, default=None, help="write PNG figures into this folder")
+    p.add_argument("--full-endurance", action="store_true",
+                   help="(d): also fly the 10-minute battery_endurance scenario")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    which = args.which or list(ALL)
+    if args.plots is not None:
+        args.plots.mkdir(parents=True, exist_ok=True)
+    out: dict[str, Any] = {}
+    for w in which:
+        if w == "a":
+            out["a"] = result_a(args.plots)
+        elif w == "b":
+            out["b"] = result_b(args.plots)
+        elif w == "c":
+            out["c"] = result_c(args.plots)
+        elif w == "d":
+            out["d"] = result_d(args.full_endurance)
+        elif w == "e":
+            out["e"] = result_e()
+    if args.json:
+        print(json.dumps(out, indent=2))
+        return 0
+    for key, r in out.items():
+        print(f"({key}) " + ", ".join(f"{k}={_fmt(v)}" for k, v in r.items() if k != "result"))
+    return 0
+
+
+def _fmt(v: Any) -> str:
+    if isinstance(v, float):
+        return f"{v:.3g}"
+    if isinstance(v, list):
+        return "[" + "; ".join(", ".join(f"{k} {_fmt(x)}" for k, x in d.items()) for d in v) + "]"
+    return str(v)
