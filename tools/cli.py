@@ -14,6 +14,7 @@ from firmware_model import FirmwareModelError
 from hil_bridge import BridgeError
 from plant import PlantError
 from protocols import ProtocolError
+from tools.log_cmd import LogToolError
 from tools.scenario import ScenarioError
 
 # The subcommand modules, in the order `kaylion --help` lists them.
@@ -21,11 +22,13 @@ SUBCOMMAND_MODULES = (
     "tools.fly_cmd",
     "tools.plant_cmd",
     "tools.budget_cmd",
+    "tools.results_cmd",
+    "tools.log_cmd",
 )
 
 # What a user may fix by editing an input: one clear line and this exit code.
 USER_ERRORS = (PlantError, ProtocolError, FirmwareModelError, BridgeError, ScenarioError,
-               OSError)
+               LogToolError, OSError)
 EXIT_USER_ERROR = 2
 
 
