@@ -68,16 +68,30 @@ def result_a(plots: Path | None = None) -> dict[str, Any]:
            "peak_tilt_deg": peak_deg, "crash": find_crash(tr) is not None,
            "within_5_s": settle is not None and settle <= 5.0}
     if plots is not None:
-        from tools import plots as pl
-
-        t = tr["t"]
-        pl.time_series(plots / "result_a_disturbance.png", t, {
-            "Euler angles (deg)": {"roll": np.degrees(tr["phi"]), "pitch": np.degrees(tr["theta"]),
-                                   "yaw": np.degrees(tr["psi"])},
-            "body rates (rad/s)": {"p": tr["p"], "q": tr["q"], "r": tr["r"]},
-        }, title=f"Fig. 11.8 reproduced: moment kick at {kick.start_s:.1f} s",
-            xlim=(kick.start_s - 1, kick.start_s + 8))
+        w = (tr["t"] >= kick.start_s - 1) & (tr["t"] < kick.start_s + 8)
+        _time_plot(plots / "result_a_disturbance.png", tr["t"][w], {
+            "Euler angles (deg)": {"roll": np.degrees(tr["phi"][w]),
+                                   "pitch": np.degrees(tr["theta"][w]),
+                                   "yaw": np.degrees(tr["psi"][w])},
+            "body rates (rad/s)": {"p": tr["p"][w], "q": tr["q"][w], "r": tr["r"][w]},
+        }, f"Fig. 11.8 reproduced: moment kick at {kick.start_s:.1f} s")
     return out
+
+
+def _time_plot(out: Path, t: np.ndarray, panels: dict[str, dict[str, np.ndarray]],
+               title: str) -> None:
+    from tools import plots as pl
+
+    pl.plot_time_series([pl.Panel(ylabel, tuple(pl.Series(name, t, y) for name, y in lines.items()))
+                         for ylabel, lines in panels.items()], out, title=title)
+
+
+def _bode_plot(out: Path, f: np.ndarray, curves: dict[str, tuple[np.ndarray, np.ndarray]],
+               title: str) -> None:
+    from tools import plots as pl
+
+    pl.plot_bode([pl.BodeCurve(name, f, 20 * np.log10(g), ph) for name, (g, ph) in curves.items()],
+                 out, title=title, magnitude_lines_db=(-3.0,))
 
 
 def _chirp_window(result: FlightResult, channel: str) -> tuple[float, float]:
@@ -114,16 +128,15 @@ def result_b(plots: Path | None = None) -> dict[str, Any]:
            "rate_per_setpoint_rad_s_per_rad": [at(fr_rate, f) for f in (0.3, 1.0, 2.0, 3.0)],
            "crash": find_crash(tr) is not None}
     if plots is not None:
-        from tools import plots as pl
-
-        pl.time_series(plots / "result_b_elevator_chirp.png", t, {
+        _time_plot(plots / "result_b_elevator_chirp.png", t, {
             "pitch (deg)": {"setpoint": np.degrees(sp), "pitch": np.degrees(theta)},
             "pitch rate (rad/s)": {"q": q},
-        }, title="Fig. 11.10 reproduced: elevator chirp")
+        }, "Fig. 11.10 reproduced: elevator chirp")
         keep = (fr_angle.f_hz >= f0) & (fr_angle.f_hz <= f1)
-        pl.bode(plots / "result_b_pitch_bode.png", fr_angle.f_hz[keep],
-                {"pitch / setpoint": (fr_angle.gain[keep], fr_angle.phase_deg[keep])},
-                title="Pitch response to the elevator chirp")
+        _bode_plot(plots / "result_b_pitch_bode.png", fr_angle.f_hz[keep], {
+            "pitch / setpoint": (fr_angle.gain[keep], fr_angle.phase_deg[keep]),
+            "pitch rate / setpoint (1/s)": (fr_rate.gain[keep], fr_rate.phase_deg[keep])},
+            "Pitch response to the elevator chirp")
     return out
 
 
@@ -150,13 +163,11 @@ def result_c(plots: Path | None = None) -> dict[str, Any]:
                 "coherence": float(fr_acc.coherence[i])}
                for i in (int(np.argmin(np.abs(fr_acc.f_hz - f))) for f in (0.3, 1.0, 2.0, 3.0))]}
     if plots is not None:
-        from tools import plots as pl
-
         keep = (fr_acc.f_hz >= f0) & (fr_acc.f_hz <= f1)
-        pl.bode(plots / "result_c_heave_bode.png", fr_acc.f_hz[keep], {
-            "heave accel / throttle": (fr_acc.gain[keep], fr_acc.phase_deg[keep]),
-            "height / throttle": (fr_pos.gain[keep], fr_pos.phase_deg[keep]),
-        }, title="Fig. 11.11 reproduced: throttle chirp")
+        _bode_plot(plots / "result_c_heave_bode.png", fr_acc.f_hz[keep], {
+            "heave accel / throttle (m/s^2 per us)": (fr_acc.gain[keep], fr_acc.phase_deg[keep]),
+            "height / throttle (m per us)": (fr_pos.gain[keep], fr_pos.phase_deg[keep]),
+        }, "Fig. 11.11 reproduced: throttle chirp")
     return out
 
 
