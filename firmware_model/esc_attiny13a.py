@@ -86,7 +86,10 @@ class IsrLoad:
 class Attiny13aEsc:
     """One ESC: `feed_edge` the command pin's edges in time order, `advance` to run timeouts."""
 
-    def __init__(self, costs: CostTable | None = None, f_cpu_hz: int = F_CPU_HZ) -> None:
+    def __init__(self, costs: CostTable | None = None, f_cpu_hz: int = F_CPU_HZ, *,
+                 arithmetic_overflows: bool = True) -> None:
+        """`arithmetic_overflows` runs a stretch of quiet overflow ISRs in one step (same
+        state, events and cycle charges as `_run_overflows_stepwise`, which False selects)."""
         if f_cpu_hz <= 0:
             raise EscInputError(f"f_cpu_hz must be > 0, got {f_cpu_hz}")
         self.f_cpu_hz = f_cpu_hz
@@ -96,6 +99,8 @@ class Attiny13aEsc:
         self._update_cycles = self.meter.costs.cycles("esc_duty_update")
         self.ram_bytes: int = STATE_BYTES + STACK_BYTES
         self.duty_events: list[tuple[int, int]] = []
+        self._run_overflows = (self._run_overflows_arithmetic if arithmetic_overflows
+                               else self._run_overflows_stepwise)
         self.reset()
 
     def reset(self) -> None:
@@ -139,8 +144,9 @@ class Attiny13aEsc:
                 keep.append((ovf, value))
         self._pending = keep
 
-    def _run_overflows(self, upto_cycle: int) -> None:
-        """Run every overflow ISR whose overflow happened at or before `upto_cycle`."""
+    def _run_overflows_stepwise(self, upto_cycle: int) -> None:
+        """Run every overflow ISR whose overflow happened at or before `upto_cycle`, one by
+        one (the reference for `_run_overflows_arithmetic`)."""
         last = upto_cycle // CYCLES_PER_OVF
         while self._ovf_done < last:
             self._ovf_done += 1
@@ -157,6 +163,51 @@ class Attiny13aEsc:
             elif i == TIMEOUT_OVF:
                 self._write_ocr(0, self._ovf_done * CYCLES_PER_OVF + self._ovf_cycles)
                 self._rises = 0  # the next measurement starts afresh
+        self._apply_pending(self._ovf_done)
+
+    def _run_overflows_arithmetic(self, upto_cycle: int) -> None:
+        """`_run_overflows_stepwise` without the per-overflow loop.
+
+        Between edges the pin is constant, so the only overflows where anything but `idle++`
+        and the ISR's cycle charge happens are those where a buffered OCR0A write takes effect
+        and the one (at most) where idle reaches FULL_ON_OVF (pin high) or TIMEOUT_OVF (pin
+        low); those are visited in order, the quiet ones in between are counted.
+        """
+        last = upto_cycle // CYCLES_PER_OVF
+        done = self._ovf_done
+        if done >= last:
+            # no overflow to run; every buffered write targets a later overflow (a write at
+            # cycle c targets c // CYCLES_PER_OVF + 1 > the overflows done), so nothing applies
+            return
+        if done < last:
+            n = last - done
+            meter = self.meter
+            meter.task = "timer0_ovf"
+            meter.charge_cycles(self._ovf_cycles * n)
+            idle0 = self._idle
+            target = FULL_ON_OVF if self._pin else TIMEOUT_OVF
+            # idle saturates at 255; it equals `target` after (target - idle0) overflows
+            trigger = done + (target - idle0) if idle0 < target else -1
+            k = done
+            while k < last:
+                nxt = last
+                for ovf, _value in self._pending:
+                    if k < ovf < nxt:
+                        nxt = ovf
+                if k < trigger < nxt:
+                    nxt = trigger
+                k = nxt
+                self._ovf_done = k
+                self._apply_pending(k)
+                if k == trigger:
+                    at = k * CYCLES_PER_OVF + self._ovf_cycles
+                    if self._pin:
+                        self._write_ocr(255, at)
+                    else:
+                        self._write_ocr(0, at)
+                        self._rises = 0  # the next measurement starts afresh
+            i = idle0 + n
+            self._idle = i if i < 255 else 255
         self._apply_pending(self._ovf_done)
 
     # -- public API ---------------------------------------------------------------------

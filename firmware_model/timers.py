@@ -22,6 +22,7 @@ Times are CPU cycles (ints) inside; ns at the outputs (ns = cycles * 1e9 // F_CP
 
 from __future__ import annotations
 
+from bisect import bisect_right
 from dataclasses import dataclass
 
 from firmware_model.errors import FirmwareConfigError
@@ -146,6 +147,9 @@ class PwmOutputs:
         self.buffered = [0, 0, 0, 0]
         # per channel: list of (effective_from_cycle, ocr), ascending
         self.history: list[list[tuple[int, int]]] = [[(0, 0)] for _ in range(4)]
+        # the effective cycles of `history`, kept beside it so lookups bisect instead of
+        # scanning a history that grows by one entry per OCR change for the whole flight
+        self._eff: list[list[int]] = [[0] for _ in range(4)]
 
     @property
     def frequency(self) -> tuple[int, int]:
@@ -163,23 +167,22 @@ class PwmOutputs:
             raise FirmwareConfigError(f"pwm: OCR must be 0..255, got {ocr}")
         self.buffered[channel] = ocr
         hist = self.history[channel]
+        effs = self._eff[channel]
         eff = self.next_bottom(cycle)
         # a later write in the same period replaces the pending one
         while hist and hist[-1][0] >= eff:
             hist.pop()
+            effs.pop()
         if hist and hist[-1][1] == ocr:
             return None
         hist.append((eff, ocr))
+        effs.append(eff)
         return eff
 
     def ocr_at(self, channel: int, cycle: int) -> int:
         """The compare value in effect at `cycle`."""
-        value = 0
-        for eff, ocr in self.history[channel]:
-            if eff > cycle:
-                break
-            value = ocr
-        return value
+        i = bisect_right(self._eff[channel], cycle)
+        return self.history[channel][i - 1][1] if i else 0
 
     def high_cycles(self, ocr: int) -> int:
         """CPU cycles the pin is high per period for `ocr` (OCR+1 timer ticks)."""
@@ -212,11 +215,43 @@ class PwmOutputs:
             k += 1
         return out
 
+    def edges_all(self, t0_cycle: int, t1_cycle: int) -> list[list[tuple[int, int]]]:
+        """`edges(channel, t0, t1)` for the four channels in one call (same lists, same order),
+        with the per-period compare lookups done by bisection and the loop inlined."""
+        period = self.period_cycles
+        pre = self.prescaler
+        k0 = t0_cycle // period
+        bottom0 = k0 * period
+        k_end = -(-t1_cycle // period)  # periods k with k * period < t1
+        result = []
+        for hist, effs in zip(self.history, self._eff, strict=True):
+            i = bisect_right(effs, bottom0)
+            ocr = hist[i - 1][1] if i else 0
+            level = 1 if ocr == 255 or t0_cycle < bottom0 + (ocr + 1) * pre else 0
+            out = [(t0_cycle, level)]
+            n = len(effs)
+            for k in range(k0, k_end):
+                bottom = k * period
+                while i < n and effs[i] <= bottom:
+                    i += 1
+                ocr = hist[i - 1][1] if i else 0
+                if bottom > t0_cycle and level == 0:
+                    out.append((bottom, 1))
+                    level = 1
+                if ocr < 255:
+                    fall = bottom + (ocr + 1) * pre
+                    if t0_cycle < fall < t1_cycle and level == 1:
+                        out.append((fall, 0))
+                        level = 0
+            result.append(out)
+        return result
+
     def prune(self, before_cycle: int) -> None:
         """Forget history no longer needed for edges at or after `before_cycle`."""
-        for hist in self.history:
+        for hist, effs in zip(self.history, self._eff, strict=True):
             i = 0
             while i + 1 < len(hist) and hist[i + 1][0] <= before_cycle:
                 i += 1
             if i:
                 del hist[:i]
+                del effs[:i]

@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import math
 from collections import deque
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -162,6 +163,45 @@ class Vn100Model:
             if emit > state.time_ns:
                 break
             # latest truth at or before the measurement instant (or the oldest we have)
+            while len(hist) > 1 and hist[1].time_ns <= measured:
+                hist.popleft()
+            out.append(self.measure(hist[0], measured, emit))
+            self._next_k += 1
+        return out
+
+    def update_stepped(self, time_ns: int, dt_ns: int,
+                       state: Callable[[], PlantState]) -> list[Vn100Sample]:
+        """`update(state())` for a plant stepped every `dt_ns` from 0, calling `state()` only
+        when that truth will be measured.
+
+        Call it at every step (time_ns = 0, dt, 2 dt, ... in order). The truth at time_ns is
+        the one `update` would measure for an instant m exactly when time_ns <= m <
+        time_ns + dt_ns (the next step's truth supersedes it after that); only those truths
+        are built and kept, so the samples (values and noise draws) are those of `update`.
+        """
+        period = self.config.period_ns
+        k = self._next_k
+        m = k * period
+        if m < time_ns:  # the next instant not yet measured that this truth could serve
+            k = -(-time_ns // period)
+            m = k * period
+        if m < time_ns + dt_ns:
+            return self.update(state())
+        if self._next_k * period + self.config.latency_ns > time_ns:
+            return []
+        # a sample whose truth is already kept is due now: emit it without a new truth
+        return self._emit(time_ns)
+
+    def _emit(self, time_ns: int) -> list[Vn100Sample]:
+        hist = self._history
+        cfg = self.config
+        period = cfg.period_ns
+        out: list[Vn100Sample] = []
+        while True:
+            measured = self._next_k * period
+            emit = measured + cfg.latency_ns
+            if emit > time_ns:
+                break
             while len(hist) > 1 and hist[1].time_ns <= measured:
                 hist.popleft()
             out.append(self.measure(hist[0], measured, emit))

@@ -22,6 +22,7 @@ SUBCOMMAND_MODULES = (
     "tools.fly_cmd",
     "tools.plant_cmd",
     "tools.budget_cmd",
+    "tools.bench_cmd",
     "tools.results_cmd",
     "tools.log_cmd",
 )

@@ -12,14 +12,25 @@ plant integrates with the MOSFET duties held over the step. Everything random dr
 numpy Generator seeded by the scenario (or `--seed`), so a scenario and seed give the same
 card bytes and truth every time.
 
+Two implementations of the loop give the same card bytes and truth (tests/tools/
+test_bench_and_fastpath.py holds them equal): `fast=False` is the straightforward one, every
+component called at every step through its reference code path; `fast=True` (the default) builds
+the plant's truth only when a sensor or the pilot reads it, encodes VN-100 packets with a
+precompiled encoder, derives the four PWM pins in one call, runs the ESCs' quiet overflow ISRs
+arithmetically and hands OpenLog each step's bytes in one batch. `clock=ComponentClock()` times
+the component calls (plant, codecs, firmware, openlog) for `kaylion bench`; without it nothing
+is wrapped and the loop pays nothing.
+
 The ESC's MOSFET duty is its OCR0A in fast PWM (`protocols.pwm.ESC_TIMER0`): high for OCR+1
 of 256 ticks, and OCR0A = 0 disconnects the pin (the ESC model's convention for "off").
 """
 
 from __future__ import annotations
 
+import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from math import gcd
 from typing import Any
 
 import numpy as np
@@ -90,13 +101,49 @@ def _hover_stick_us(params, settings: FirmwareSettings) -> float:
     return 1000.0 + 1000.0 * duty
 
 
+COMPONENTS: tuple[str, ...] = ("plant", "codecs", "firmware", "openlog")
+
+
+class ComponentClock:
+    """Wall time (time.perf_counter, s) spent inside each component's calls during a flight.
+
+    `Flight(clock=...)` wraps the component entry points it calls with `wrap`: plant (plant
+    step, truth rows and the VN-100 sensor model), codecs (VN-100 packet building, PPM frame
+    encoding), firmware (FlightFirmware and the four ESCs), openlog (the OpenLog device).
+    Whatever the loop spends outside those calls is the co-simulation glue (`Flight.run`'s
+    wall time minus the sum).
+    """
+
+    def __init__(self) -> None:
+        self.seconds: dict[str, float] = dict.fromkeys(COMPONENTS, 0.0)
+        self.calls: dict[str, int] = dict.fromkeys(COMPONENTS, 0)
+
+    def wrap(self, component: str, fn: Callable[..., Any]) -> Callable[..., Any]:
+        """`fn` with its wall time added to `component`."""
+        if component not in self.seconds:
+            raise ValueError(f"unknown component {component!r}; known: {COMPONENTS}")
+        seconds, calls = self.seconds, self.calls
+        clock = time.perf_counter
+
+        def timed(*args: Any) -> Any:
+            t0 = clock()
+            try:
+                return fn(*args)
+            finally:
+                seconds[component] += clock() - t0
+                calls[component] += 1
+
+        return timed
+
+
 class Flight:
-    """Build and run one flight of `scenario`."""
+    """Build and run one flight of `scenario` (`fast` and `clock`: module docstring)."""
 
     def __init__(self, scenario: Scenario, *, seed: int | None = None,
                  duration_s: float | None = None, card: SdCard | None = None,
                  openlog_eeprom: bytearray | None = None, plant_dt_ns: int = 1_000_000,
-                 vehicle_path: str | None = None, sd_timing: SdTiming | None = None) -> None:
+                 vehicle_path: str | None = None, sd_timing: SdTiming | None = None,
+                 fast: bool = True, clock: ComponentClock | None = None) -> None:
         self.scenario = scenario
         self.seed = scenario.seed if seed is None else seed
         self.duration_ns = int(round((duration_s or scenario.duration_s) * NS_PER_S))
@@ -109,13 +156,18 @@ class Flight:
         self.sensor = Vn100Model(_sensor_config(scenario, s), self.rng)
         self.firmware = FlightFirmware(s)
         rx = usart_setting_for(s.f_cpu_hz, s.baud)
+        if clock is not None and not fast:
+            raise ValueError("Flight: the component clock instruments the fast loop only")
+        self.fast = fast
+        self.clock = clock
         self.imu_link = ImuLink(scenario, s.imu_format, VN100_BAUD,
-                                ReceiverTiming(s.f_cpu_hz, rx.ubrr, rx.u2x), self.rng)
+                                ReceiverTiming(s.f_cpu_hz, rx.ubrr, rx.u2x), self.rng,
+                                fast=fast)
         fmt = ppm.PpmFormat(channels=s.ppm_channels)
         self.ppm_tx = PpmTransmitter(scenario, fmt, first_frame_ns=fmt.frame_ns)
         self._channel_order = [CHANNELS.index(FIRMWARE_CHANNEL_NAMES[name])
                                for name in s.channel_map]
-        self.escs = [Attiny13aEsc() for _ in range(4)]
+        self.escs = [Attiny13aEsc(arithmetic_overflows=fast) for _ in range(4)]
         self.card = card if card is not None else SdCard()
         if openlog.CONFIG_FILE_NAME not in self.card.files:
             # A new card is prepared as a user would: a CONFIG.TXT at the firmware's baud
@@ -146,6 +198,21 @@ class Flight:
 
     def run(self, progress: Callable[[float], None] | None = None,
             truth_rate_hz: int = 100) -> FlightResult:
+        """Fly the whole duration; the card, truth (at `truth_rate_hz`) and every component."""
+        if self.fast:
+            return self._run_fast(progress, truth_rate_hz)
+        return self._run_reference(progress, truth_rate_hz)
+
+    def _result(self) -> FlightResult:
+        return FlightResult(
+            scenario=self.scenario, seed=self.seed, card=self.card.snapshot(),
+            log_name=self.openlog.log_name, truth=self._truth, truth_columns=TRUTH_COLUMNS,
+            firmware=self.firmware, openlog=self.openlog, imu_link=self.imu_link,
+            ppm_tx=self.ppm_tx, esc_events=self._esc_events, sticks=self._sticks)
+
+    def _run_reference(self, progress: Callable[[float], None] | None,
+                       truth_rate_hz: int) -> FlightResult:
+        """The straightforward loop: every component, every step, reference code paths."""
         plant, fw, sc = self.plant, self.firmware, self.scenario
         dt = self.dt_ns
         truth_every = NS_PER_S // truth_rate_hz
@@ -200,11 +267,116 @@ class Flight:
         self.openlog.power_off(t)
         if progress is not None:
             progress(1.0)
-        return FlightResult(
-            scenario=sc, seed=self.seed, card=self.card.snapshot(),
-            log_name=self.openlog.log_name, truth=self._truth, truth_columns=TRUTH_COLUMNS,
-            firmware=fw, openlog=self.openlog, imu_link=self.imu_link, ppm_tx=self.ppm_tx,
-            esc_events=self._esc_events, sticks=self._sticks)
+        return self._result()
+
+    def _run_fast(self, progress: Callable[[float], None] | None,
+                  truth_rate_hz: int) -> FlightResult:
+        """The same loop as `_run_reference`, its hot path trimmed (module docstring)."""
+        plant, fw, sc = self.plant, self.firmware, self.scenario
+        dt = self.dt_ns
+        truth_every = NS_PER_S // truth_rate_hz
+        next_truth = 0
+        openlog_dev = self.openlog
+        openlog_dev.power_on(0)
+        motor_faults = sc.faults_of("motor_failure")
+        disturbed = bool(sc.disturbances)
+        no_force = (0.0, 0.0, 0.0)
+        pilot = self.pilot
+        escs = self.escs
+        pwm_level = self._pwm_level
+        esc_duty = self._esc_duty
+        truth = self._truth
+        # FlightFirmware.pin_edges' conversions: first cycle at or after t; ns floor of a cycle
+        f_cpu = fw.settings.f_cpu_hz
+        g = gcd(f_cpu, NS_PER_S)
+        num, den = f_cpu // g, NS_PER_S // g
+
+        # the component entry points, wrapped when a clock is given
+        step = plant.step
+        truth_row = plant.truth_row
+
+        def plant_state() -> Any:
+            return plant.state
+
+        sensor_update = self.sensor.update_stepped
+        uart_rx_bytes, ppm_edge, run_until = fw.uart_rx_bytes, fw.ppm_edge, fw.run_until
+        edges_all = fw.pwm_timers.edges_all
+        esc_feed = [esc.feed_edge for esc in escs]
+        esc_advance = [esc.advance for esc in escs]
+        receive_many, ol_advance = openlog_dev.receive_many, openlog_dev.advance
+        clock = self.clock
+        if clock is not None:
+            w = clock.wrap
+            step, truth_row = w("plant", step), w("plant", truth_row)
+            sensor_update = w("plant", sensor_update)
+            self.imu_link.encode = w("codecs", self.imu_link.encode)
+            self.ppm_tx.encode_frame = w("codecs", self.ppm_tx.encode_frame)
+            uart_rx_bytes, ppm_edge = w("firmware", uart_rx_bytes), w("firmware", ppm_edge)
+            run_until, edges_all = w("firmware", run_until), w("firmware", edges_all)
+            esc_feed = [w("firmware", fn) for fn in esc_feed]
+            esc_advance = [w("firmware", fn) for fn in esc_advance]
+            receive_many, ol_advance = w("openlog", receive_many), w("openlog", ol_advance)
+        bytes_for = self.imu_link.bytes_for
+        ppm_edges_until = self.ppm_tx.edges_until
+        widths = self._widths
+        t = 0
+        steps = self.duration_ns // dt
+        report_every = max(1, steps // 200)
+        for step_i in range(steps):
+            t_end = t + dt
+            if t >= next_truth:
+                truth.append(truth_row())
+                next_truth += truth_every
+            if pilot is not None:
+                if pilot.needs_truth(t):
+                    state = plant_state()
+                    self._pilot_throttle = pilot.throttle_us(
+                        t, -state.position_m[2], -_vertical_speed_ned(state))
+                else:  # it returns its held value (or None) without reading them
+                    self._pilot_throttle = pilot.throttle_us(t, 0.0, 0.0)
+            t_s = t * 1e-9
+            for f in motor_faults:
+                health = f.health if f.active(t_s) else 1.0
+                if plant.motor_health[f.motor - 1] != health:
+                    plant.set_motor_health(f.motor - 1, health)
+            for sample in sensor_update(t, dt, plant_state):
+                uart_rx_bytes(bytes_for(sample, fw.time_ns))
+            for t_edge, level in ppm_edges_until(t_end, widths):
+                now_ns = fw.time_ns
+                ppm_edge(t_edge if t_edge > now_ns else now_ns, level)
+            out = run_until(t_end)
+            if out.tx:
+                receive_many(out.tx)
+            ol_advance(t_end)
+            pins = edges_all(-((-t * num) // den), -((-t_end * num) // den))
+            for ch in range(4):
+                level_now = pwm_level[ch]
+                feed = esc_feed[ch]
+                for c_e, level in pins[ch]:
+                    if level != level_now:
+                        level_now = level
+                        feed(c_e * den // num, level)
+                pwm_level[ch] = level_now
+                esc = escs[ch]
+                esc_advance[ch](t_end)
+                if esc.duty_events:
+                    events = esc.take_duty_events()
+                    self._esc_events += len(events)
+                    ocr = events[-1][1]
+                    esc_duty[ch] = 0.0 if ocr == 0 else (ocr + 1) / 256.0
+            if disturbed:
+                force, moment = _disturbance(sc, t_s)
+                step(tuple(esc_duty), force, moment)
+            else:
+                step(tuple(esc_duty), no_force, no_force)
+            t = t_end
+            if progress is not None and step_i % report_every == 0:
+                progress(step_i / steps)
+        truth.append(truth_row())
+        openlog_dev.power_off(t)
+        if progress is not None:
+            progress(1.0)
+        return self._result()
 
 
 def _vertical_speed_ned(state) -> float:

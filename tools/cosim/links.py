@@ -31,9 +31,12 @@ from firmware_model.uart_sampling import (
 )
 from plant.sensors import Vn100Sample
 from protocols import ppm, vn100
-from tools.scenario import CHANNELS, Pilot, Scenario
+from protocols.vn100.binary import FixedBinaryEncoder
+from tools.scenario import CHANNELS, REST_US, Pilot, Scenario
 
 BITS_PER_BYTE = 10  # 8N1
+# The VN-100 binary output the firmware is configured for (yaw/pitch/roll, rates, accel).
+_BINARY_KEYS = ("yaw_pitch_roll", "angular_rate", "accel")
 NS_PER_S = 1_000_000_000
 
 
@@ -51,7 +54,9 @@ class ImuLink:
     """VN-100 samples to timestamped bytes at the flight CPU's RX pin."""
 
     def __init__(self, scenario: Scenario, fmt: str, vn_baud: int, rx: ReceiverTiming,
-                 rng: np.random.Generator) -> None:
+                 rng: np.random.Generator, *, fast: bool = True) -> None:
+        """`fast` selects the precompiled packet encoder and the batched byte schedule for
+        packets no fault touches (same bytes and times as `fast=False`, the reference)."""
         self.scenario = scenario
         self.fmt = fmt
         self.sender = SenderBaud(vn_baud)
@@ -66,16 +71,26 @@ class ImuLink:
         self.counters = LinkCounters()
         self._byte_ns = [((i + 1) * BITS_PER_BYTE * NS_PER_S) // vn_baud for i in range(512)]
         self._busy_until = 0
+        self.fast = fast
+        self._encoder = FixedBinaryEncoder(_BINARY_KEYS)
+        # an attribute, so that a profiler can wrap the codec call (`Flight(clock=...)`)
+        self.encode = self.encode_fast if fast and fmt != "ascii" else self.encode_reference
 
-    def encode(self, sample: Vn100Sample) -> bytes:
+    def encode_fast(self, sample: Vn100Sample) -> bytes:
+        """The binary packet of `sample` through the precompiled encoder."""
+        return self._encoder.build({"yaw_pitch_roll": sample.yaw_pitch_roll_deg,
+                                    "angular_rate": sample.angular_rate_rad_s,
+                                    "accel": sample.accel_m_s2})
+
+    def encode_reference(self, sample: Vn100Sample) -> bytes:
+        """The packet (binary or ASCII) of `sample` through `protocols.vn100`'s builders."""
         values = sample.as_vn100_sample()
         if self.fmt == "ascii":
             ypr = values["yaw_pitch_roll"]
             mag = values["mag_pres"][:3]
             return vn100.build_ascii("VNYMR", [*ypr, *mag, *values["accel"],
                                                *values["angular_rate"]])
-        return vn100.build_binary({k: values[k] for k in
-                                   ("yaw_pitch_roll", "angular_rate", "accel")})
+        return vn100.build_binary({k: values[k] for k in _BINARY_KEYS})
 
     def bytes_for(self, sample: Vn100Sample, floor_ns: int) -> list[tuple[int, int]]:
         """(stop-bit time, byte) events for one sample, none before `floor_ns`."""
@@ -87,9 +102,24 @@ class ImuLink:
         t_s = sample.time_ns * 1e-9
         corrupt = [f.rate for f in self._corruption if f.active(t_s)]
         lose = [f.rate for f in self._loss if f.active(t_s)]
-        out = []
         offsets = self._byte_ns if len(frame) <= len(self._byte_ns) else [
             ((i + 1) * BITS_PER_BYTE * NS_PER_S) // self.sender.num for i in range(len(frame))]
+        n = len(frame)
+        if self.fast and not corrupt and not lose and self._misread is None:
+            # nothing draws from the generator or changes a byte: one pass, late bytes aside
+            c.bytes_sent += n
+            self._busy_until = start + offsets[n - 1]
+            if start + offsets[0] >= floor_ns:
+                return [(start + off, byte) for off, byte in zip(offsets, frame, strict=False)]
+            out = []
+            for off, byte in zip(offsets, frame, strict=False):
+                t = start + off
+                if t < floor_ns:
+                    c.late_bytes += 1
+                    t = floor_ns
+                out.append((t, byte))
+            return out
+        out = []
         for i, byte in enumerate(frame):
             t = start + offsets[i]
             c.bytes_sent += 1
@@ -123,6 +153,13 @@ class AltitudePilot:
     _value_us: float = 1000.0
     _last_t: float | None = field(default=None)
 
+    def needs_truth(self, t_ns: int) -> bool:
+        """Whether `throttle_us(t_ns, ...)` will read its altitude and climb arguments (it
+        does only at its update instants inside its window)."""
+        t_s = t_ns * 1e-9
+        p = self.pilot
+        return p.start_s <= t_s < p.end_s and t_ns >= self._next_ns
+
     def throttle_us(self, t_ns: int, altitude_m: float, climb_m_s: float) -> float | None:
         """The pilot's throttle at `t_ns`, or None outside its active window."""
         t_s = t_ns * 1e-9
@@ -153,6 +190,7 @@ class PpmTransmitter:
         self.frames = 0
         self.frames_suppressed = 0
         self.last_widths_us: tuple[int, ...] = ()
+        self.encode_frame = ppm.encode_frame  # an attribute, so a profiler can wrap it
 
     def edges_until(self, t_end_ns: int, sticks_us) -> list[tuple[int, int]]:
         """Edges of every frame starting before `t_end_ns`; `sticks_us(t_ns)` gives widths."""
@@ -167,7 +205,7 @@ class PpmTransmitter:
             widths = tuple(int(round(w)) for w in sticks_us(t0))
             self.last_widths_us = widths
             self.frames += 1
-            edges = ppm.encode_frame(list(widths[: fmt.channels]), fmt, t0)
+            edges = self.encode_frame(list(widths[: fmt.channels]), fmt, t0)
             out.extend((e.t_ns, e.level) for e in edges)
         return out
 
@@ -178,5 +216,7 @@ def stick_widths(scenario: Scenario, pilot: AltitudePilot | None, throttle_overr
     t_s = t_ns * 1e-9
     widths = [scenario.stick_us(ch, t_s) for ch in CHANNELS]
     if throttle_override is not None:
-        widths[0] = throttle_override
+        if pilot is not None and pilot.pilot.add_sticks:
+            throttle_override += widths[0] - REST_US["throttle"]
+        widths[0] = min(max(throttle_override, 1000.0), 2000.0)
     return widths

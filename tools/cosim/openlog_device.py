@@ -30,6 +30,7 @@ Time is integer nanoseconds; the device never reads a wall clock.
 from __future__ import annotations
 
 import random
+from bisect import bisect_right
 from dataclasses import dataclass, field
 
 from firmware_model.uart_sampling import ReceiverTiming, SenderBaud, analyse_link
@@ -256,50 +257,108 @@ class OpenLogDevice:
             st.max_ring_fill = len(self._ring)
         self._last_rx = t_ns
 
+    def receive_many(self, events: list[tuple[int, int]]) -> None:
+        """`receive(t_ns, byte)` for each (t_ns, byte) in time order, batched: the recording
+        loop runs only at the bytes where `advance` would do something (a chunk due, or the
+        idle sync), so the drop decisions and chunk boundaries are those of per-byte calls."""
+        if not events:
+            return
+        if not self._powered:
+            for t_ns, byte in events:
+                self.receive(t_ns, byte)
+            return
+        st = self.stats
+        ring = self._ring
+        times = self._ring_times
+        ok_from = self._baud_ok_from
+        full = RX_RING_BYTES - 1  # a ring of N holds N-1 bytes
+        advance = self.advance
+        for t_ns, byte in events:
+            # advance(t_ns) is a no-op unless a chunk is due or the idle sync fires
+            if ring:
+                if self._busy_until <= t_ns:
+                    advance(t_ns)
+            else:
+                if self._logging and t_ns - max(self._last_rx, self._busy_until) > IDLE_SYNC_NS:
+                    advance(t_ns)
+                if self._busy_until <= t_ns and ok_from is not None and t_ns >= ok_from:
+                    # An idle loop reads a byte arriving into an empty ring by itself at its
+                    # arrival, whenever the next advance comes: do that read now.
+                    st.received += 1
+                    if st.max_ring_fill < 1:
+                        st.max_ring_fill = 1
+                    self._last_rx = t_ns
+                    self._busy_until = self._consume(t_ns, bytes((byte,)))
+                    continue
+            st.received += 1
+            if ok_from is None or t_ns < ok_from:
+                st.dropped_wrong_baud += 1
+            elif len(ring) >= full:
+                st.dropped_ring_full += 1
+            else:
+                ring.append(byte)
+                times.append(t_ns)
+            if len(ring) > st.max_ring_fill:
+                st.max_ring_fill = len(ring)
+            self._last_rx = t_ns
+
     def advance(self, t_ns: int) -> None:
         """Run OpenLog's recording loop up to `t_ns`."""
         if not self._powered:
             return
-        tm, st = self.timing, self.stats
-        while self._ring and self._busy_until <= t_ns:
-            now = self._busy_until
-            # Only bytes that had arrived by `now` are in the ring for this read.
-            n = 0
-            times = self._ring_times
-            while n < len(times) and n < LOCAL_BUFFER_BYTES and times[n] <= now:
-                n += 1
-            if n == 0:
-                self._busy_until = times[0]
-                continue
-            chunk = bytes(self._ring[:n])
-            del self._ring[:n]
-            del self._ring_times[:n]
-            self._busy_until = now + tm.chunk_ns
-            if not self._logging:
-                st.dropped_not_logging += len(chunk)
-                continue
-            self.card.files[self.log_name] += chunk
-            st.recorded += len(chunk)
-            self._cache_fill += len(chunk)
-            while self._cache_fill >= SD_BLOCK_BYTES:
-                self._cache_fill -= SD_BLOCK_BYTES
-                st.block_writes += 1
-                self._busy_until += tm.block_write_ns
-                if self._rng.random() < tm.stall_per_block:
-                    st.stalls += 1
-                    self._busy_until += tm.stall_ns
-            if self._escape.feed(chunk):
-                self._sync()
-                name = self.log_name
-                keep = max(0, len(self.card.files[name]) - self.config.escape_count)
-                del self.card.files[name][keep:]
-                self.card.dir_sizes[name] = keep
-                self.tx += openlog.ESCAPE_ACK + openlog.COMMAND_PROMPT
-                self._logging = False
-        idle_from = max(self._last_rx, self._busy_until)
-        if self._logging and not self._ring and t_ns - idle_from > IDLE_SYNC_NS:
+        ring = self._ring
+        if ring and self._busy_until <= t_ns:
+            self._record(t_ns)
+        if self._logging and not ring and t_ns - max(self._last_rx, self._busy_until) \
+                > IDLE_SYNC_NS:
             self._sync()
             self._escape.reset()  # escapeCharsReceived = 0 after the idle sleep
+
+    def _record(self, t_ns: int) -> None:
+        """The loop's reads (`appendFile`) that start by `t_ns`, and their block writes."""
+        ring, times = self._ring, self._ring_times
+        busy = self._busy_until
+        while ring and busy <= t_ns:
+            now = busy
+            # Only bytes that had arrived by `now` are in the ring for this read (the ring's
+            # times never decrease, so the count is a bisection).
+            n = bisect_right(times, now, 0, min(len(times), LOCAL_BUFFER_BYTES))
+            if n == 0:
+                busy = times[0]
+                continue
+            chunk = bytes(ring[:n])
+            del ring[:n]
+            del times[:n]
+            busy = self._consume(now, chunk)
+        self._busy_until = busy
+
+    def _consume(self, now: int, chunk: bytes) -> int:
+        """One `appendFile` read of `chunk` starting at `now`; returns when the loop is free."""
+        tm, st = self.timing, self.stats
+        busy = now + tm.chunk_ns
+        n = len(chunk)
+        if not self._logging:
+            st.dropped_not_logging += n
+            return busy
+        self.card.files[self.log_name] += chunk
+        st.recorded += n
+        self._cache_fill += n
+        while self._cache_fill >= SD_BLOCK_BYTES:
+            self._cache_fill -= SD_BLOCK_BYTES
+            st.block_writes += 1
+            busy += tm.block_write_ns
+            if self._rng.random() < tm.stall_per_block:
+                st.stalls += 1
+                busy += tm.stall_ns
+        if self._escape.feed(chunk):
+            self._sync()
+            name = self.log_name
+            keep = max(0, len(self.card.files[name]) - self.config.escape_count)
+            del self.card.files[name][keep:]
+            self.card.dir_sizes[name] = keep
+            self.tx += openlog.ESCAPE_ACK + openlog.COMMAND_PROMPT
+            self._logging = False
+        return busy
 
     def _sync(self) -> None:
         name = self.log_name
