@@ -46,7 +46,7 @@ from firmware_model.cycles import CostTable, CycleMeter, default_costs
 from firmware_model.errors import FirmwareModelError
 from firmware_model.interrupts import VECTORS, InterruptController
 from firmware_model.logger import FlightLogger
-from firmware_model.mixer import MIX_OPS, MixerConfig, mix
+from firmware_model.mixer import MIX_DISARMED_OPS, MIX_OPS, MixerConfig, mix
 from firmware_model.pid import PidAxis, PidLimits, gains_from_decimal
 from firmware_model.ppm_decoder import PpmDecoder
 from firmware_model.setpoints import SetpointConfig, StickMapper
@@ -171,6 +171,7 @@ class FlightFirmware:
         self._compa_isr = self.costs.total(COMPA_OPS)
         self._setpoint_cycles = self.costs.total(SETPOINT_OPS)
         self._mix_cycles = self.costs.total(MIX_OPS)
+        self._mix_disarmed_cycles = self.costs.total(MIX_DISARMED_OPS)
         self._pwm_cycles = self.costs.total(PWM_OPS)
         self._loop_cycles = self.costs.total(LOOP_OPS)
         self.period_cycles = s.loop_period_cycles
@@ -729,7 +730,8 @@ class FlightFirmware:
         out = mix(self.mixer_config, sp.throttle_mv, u_roll, u_pitch, u_yaw, armed=enabled)
         self.compare = out.compare
         self.u = (u_roll, u_pitch, u_yaw)
-        control_cycles = (self._setpoint_cycles + self._mix_cycles
+        control_cycles = (self._setpoint_cycles
+                          + (self._mix_cycles if enabled else self._mix_disarmed_cycles)
                           + sum(p.step_cycles for p in self.pids.values()))
         # (5) PWM and (6) log
         pwm_cycles = self._pwm_cycles

@@ -7,9 +7,14 @@ serial"). The bytes are the log record format of protocols/logrecord.py (firmwar
 - text record: decimal values (no leading zeros, '-' for negatives), comma-separated, `\\r\\n`;
 - binary record: 0xA5 0x5A, LEN (u8, payload bytes), payload (every field in layout order,
   little-endian), CRC-16/XMODEM over LEN + payload, MSB first.
-Records are made every `log_decimation`-th tick. Formatting is integer code, charged per byte
-(Serial.write: call + ring put), per CRC byte (`crc16_byte`) and per decimal digit (utoa digit
-`u16_to_decimal_digit` for 8/16-bit fields; ultoa digits of 32-bit fields use `div_u32` each).
+Records are made every `log_decimation`-th tick. Formatting is integer code (its C twin is
+tools/avr/kl_logger.c), charged with kernel-level ops measured on avr-gcc + simavr
+(tools/avr/bench_logger.c, fitted by `python3 -m tools.avr_calibrate --kernels`): a binary
+record is one `log_bin_record`; a text record is `log_text_record` plus, per decimal digit,
+`log_text_digit16` (8/16-bit fields: one __udivmodhi4 each, and its Serial.write) or
+`log_text_digit32` (32-bit fields: __udivmodsi4), plus `log_text_minus` per negative field.
+Those figures are for the DEFAULT_LAYOUT (its field count sits in the record figures). A
+single Serial.write (the header line at boot) is the primitive `serial_write`.
 Before writing, the task checks Serial.availableForWrite(): a record that does not fit the
 free TX ring space is dropped whole and counted (the loop never stalls); `seq` still advances,
 so the gap shows in the log.
@@ -76,15 +81,12 @@ class FlightLogger:
             + len(self.ctypes) - 1 + 2
         )
         c = costs.cycles
-        self.write_cycles = c("call_ret") + c("ring_put") + c("cmp16") + c("branch")
-        self.digit16_cycles = c("u16_to_decimal_digit") + c("ld_st_byte")
-        self.digit32_cycles = c("div_u32") + 6 * c("alu8") + c("ld_st_byte")
-        self.field_cycles = c("call_ret") + 2 * c("ld_st_byte") + c("cmp16") + c("branch")
-        # binary: per payload byte load + CRC step + write; LEN also through the CRC
-        self.bin_cycles = (
-            self.payload_len * (c("ld_st_byte") + c("crc16_byte") + self.write_cycles)
-            + c("crc16_byte") + 5 * self.write_cycles + c("call_ret")
-        )
+        self.write_cycles = c("serial_write")
+        self.text_record_cycles = c("log_text_record")
+        self.digit16_cycles = c("log_text_digit16")
+        self.digit32_cycles = c("log_text_digit32")
+        self.minus_cycles = c("log_text_minus")
+        self.bin_cycles = c("log_bin_record")
         self.check_cycles = c("call_ret") + 4 * c("ld_st_byte") + c("cmp16") + c("branch")
         self.reset()
 
@@ -129,7 +131,7 @@ class FlightLogger:
             self.bytes_formatted += len(record)
             return record, self.bin_cycles
         parts = []
-        cycles = 0
+        cycles = self.text_record_cycles
         d16 = self.digit16_cycles
         d32 = self.digit32_cycles
         for v, t in zip(vals, self.ctypes, strict=True):
@@ -137,11 +139,12 @@ class FlightLogger:
             v &= (1 << bits) - 1
             if t in _SIGNED and v >> (bits - 1):
                 v -= 1 << bits
-            text = str(v)
+                text = str(v)
+                cycles += self.minus_cycles + (len(text) - 1) * (d32 if bits == 32 else d16)
+            else:
+                text = str(v)
+                cycles += len(text) * (d32 if bits == 32 else d16)
             parts.append(text)
-            digits = len(text) - (1 if v < 0 else 0)
-            cycles += self.field_cycles + digits * (d32 if bits == 32 else d16)
         line = (",".join(parts) + "\r\n").encode("ascii")
-        cycles += len(line) * self.write_cycles
         self.bytes_formatted += len(line)
         return line, cycles

@@ -20,6 +20,15 @@ differential is kept). At the bottom motors clip at 0 individually (the throttle
 at idle stick the pilot expects the motors low), so authority can be lost near zero throttle.
 When the differential alone spans more than full scale, the clipped result at both ends is what
 the firmware outputs; `MixerOutput.saturated` flags any clipping or throttle reduction.
+
+C arithmetic (tools/avr/kl_mixer.c, the conformance twin): the differentials, the reduced
+throttle and the motor sums are int32_t. With int16_t commands |diff| <= 3 * 32768 and the
+reduced throttle >= vbat - 3 * 32768, so no sum ever leaves int32_t and Python's ints are the C
+values on every int16_t input; the clamped motors (0..vbat) fit int16_t. (An int16_t firmware
+would wrap for |roll| + |pitch| + |yaw| near 32768 and turn a full-scale motor off.)
+
+Cycles: the kernel-level ops `mix` (armed) and `mix_disarmed` of costs.toml, measured on
+avr-gcc + simavr (tools/avr/bench_mixer.c, `python3 -m tools.avr_calibrate --kernels`).
 """
 
 from __future__ import annotations
@@ -30,7 +39,7 @@ from firmware_model.cycles import CycleMeter
 from firmware_model.errors import FirmwareConfigError
 
 __all__ = ["MixerConfig", "MixerOutput", "mix", "mv_to_compare", "Mixer", "MIX_OPS",
-           "COMPARE_Q"]
+           "MIX_DISARMED_OPS", "COMPARE_Q"]
 
 COMPARE_Q = 16
 
@@ -62,7 +71,7 @@ class MixerOutput:
 
     motor_mv: tuple[int, int, int, int]
     compare: tuple[int, int, int, int]
-    throttle_mv: int  # after "reduce throttle first"
+    throttle_mv: int  # after "reduce throttle first" (int32_t: may go below 0)
     saturated: bool
 
 
@@ -97,31 +106,24 @@ def mix(cfg: MixerConfig, throttle_mv: int, roll_mv: int, pitch_mv: int, yaw_mv:
     return MixerOutput(tuple(motors), compare, t, saturated)  # type: ignore[arg-type]
 
 
-# AVR cost of one mix() call (s16 arithmetic on the four motors, 4 compare conversions).
-MIX_OPS: dict[str, int] = {
-    "ld_st_byte": 8 + 4,  # load four s16 commands; store four u8 compare values
-    "add16": 12 + 4 + 2,  # 3 terms x 4 motors, + throttle, excess
-    "cmp16": 4 + 2 + 8,  # max of diff, throttle clamp, per-motor clamps
-    "branch": 14,
-    "mul_s16_s16_s32": 4,  # mv * k
-    "add32": 4,  # rounding half
-    "alu8": 4 * 3,  # >> 16 as byte moves, - 1
-    "cmp32": 4,  # compare clamp
-    "call_ret": 1,
-}
+# AVR cost of one mix() call, armed and disarmed (the kernel-level ops measured on simavr).
+MIX_OPS: dict[str, int] = {"mix": 1}
+MIX_DISARMED_OPS: dict[str, int] = {"mix_disarmed": 1}
 
 
 class Mixer:
-    """`mix` with a CycleMeter charge (cached kernel total) per call."""
+    """`mix` with a CycleMeter charge per call: the cached total of the path taken."""
 
     def __init__(self, cfg: MixerConfig, meter: CycleMeter | None = None) -> None:
         self.cfg = cfg
         self.meter = meter
-        self.mix_cycles = meter.costs.total(MIX_OPS) if meter is not None else 0
+        costs = meter.costs if meter is not None else None
+        self.mix_cycles = costs.total(MIX_OPS) if costs is not None else 0
+        self.disarmed_cycles = costs.total(MIX_DISARMED_OPS) if costs is not None else 0
 
     def __call__(self, throttle_mv: int, roll_mv: int, pitch_mv: int, yaw_mv: int,
                  armed: bool = True) -> MixerOutput:
         """Mix and charge; see `mix`."""
         if self.meter is not None:
-            self.meter.charge_cycles(self.mix_cycles)
+            self.meter.charge_cycles(self.mix_cycles if armed else self.disarmed_cycles)
         return mix(self.cfg, throttle_mv, roll_mv, pitch_mv, yaw_mv, armed)

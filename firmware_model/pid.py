@@ -34,6 +34,11 @@ Error bound against `pid_reference` with the exact chapter gains, after n steps 
 |error| <= E cdeg and |rate| <= R mrad/s, before the common output clamp (which cannot increase
 it): |u - u_exact| <= 3/2 + (E + R) * 2^-17 + n * E * 2^-21 mV
 (three readout roundings of 1/2 mV; Kp, Kd quantised to 2^-17 in Q16; Ki to 2^-21 per step).
+
+Cycles: one kernel-level op per step, `pid_step` (clamped error) or `pid_step_wrap` (yaw),
+measured on the C twin tools/avr/kl_pid.c with avr-gcc + simavr (costs.toml;
+`python3 -m tools.avr_calibrate --kernels`). The data-dependent spread (rounding signs, the
+wrap loops) is within 6 % of those figures on the conformance vectors.
 """
 
 from __future__ import annotations
@@ -63,6 +68,7 @@ __all__ = [
     "wrap_cdeg",
     "PidAxis",
     "PID_STEP_OPS",
+    "PID_STEP_WRAP_OPS",
     "pid_error_bound_mv",
 ]
 
@@ -251,17 +257,11 @@ def pid_error_bound_mv(n_steps: int, max_error_cdeg: int, max_rate_mrad_s: int) 
             + Fraction(n_steps * max_error_cdeg, 1 << 21))
 
 
-# What one pid_step costs on the AVR, op by op (avr-gcc -Os shape of the C above):
-PID_STEP_OPS: dict[str, int] = {
-    "ld_st_byte": 6 + 8 + 8 + 10,  # load sp, angle, rate; load+store i_acc; store 5 terms
-    "add32": 1 + 1 + 1 + 2 + 2 + 3,  # error, i_acc += , 3 rounding adds, p+i+d, wrap fix
-    "cmp32": 2 + 2 + 2 + 2,  # error limit/wrap, i clamp, output clamp, rate range
-    "branch": 8 + 3,  # the compares above + 3 sign tests of the roundings
-    "mul_s32_s32_s32": 3,  # kp*e, ki*e, kd*rate
-    "shift32_bit": 4,  # >>16 and >>20 are byte moves (alu8) plus 4 single-bit shifts
-    "alu8": 3 * 4 + 4 + 6,  # byte moves of the three shifts, sign negations
-    "call_ret": 1,
-}
+# What one pid_step costs on the AVR: the kernel-level ops measured on avr-gcc + simavr
+# (tools/avr/bench_pid.c, `python3 -m tools.avr_calibrate --kernels`), one per path: the
+# clamped error (roll, pitch) and the wrapped heading error (yaw, its while loops).
+PID_STEP_OPS: dict[str, int] = {"pid_step": 1}
+PID_STEP_WRAP_OPS: dict[str, int] = {"pid_step_wrap": 1}
 
 
 class PidAxis:
@@ -272,7 +272,8 @@ class PidAxis:
         self.limits = limits
         self.meter = meter
         self.state = PidState()
-        self._step_cycles = (meter.costs if meter is not None else _costs()).total(PID_STEP_OPS)
+        ops = PID_STEP_WRAP_OPS if limits.wrap_angle else PID_STEP_OPS
+        self._step_cycles = (meter.costs if meter is not None else _costs()).total(ops)
 
     @property
     def step_cycles(self) -> int:

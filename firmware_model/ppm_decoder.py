@@ -35,8 +35,9 @@ class PpmDecoder:
     """Integer PPM decoder: `capture(icr1)` is the ISR body, `poll(now_ticks)` the main task.
 
     After `poll`, `channels_us` holds the last accepted frame (us per channel, in frame order)
-    and `lost` says whether the signal is lost. Cycle totals of both parts come from the cost
-    table (`isr_cycles`, `poll_cycles`).
+    and `lost` says whether the signal is lost. Both parts return the cycles of the path they
+    took: the kernel-level ops ppm_isr_* (interrupt entry to RETI) and ppm_poll_* of the cost
+    table, measured on simavr.
     """
 
     def __init__(
@@ -74,31 +75,29 @@ class PpmDecoder:
         return ticks * self.prescaler * 1_000_000 // self.f_cpu_hz
 
     def _init_costs(self, costs: CostTable) -> None:
+        # One kernel-level op per path, measured on avr-gcc + simavr (tools/avr/bench_ppm.c,
+        # built for several channel counts): the frame copies are a base plus a per-channel op.
         c = costs.cycles
-        # ISR: the cost-table ICP routine (read ICR1, diff, store) plus the decode branches:
-        # sync test, range tests (2 x cmp16 + branch), index test and the frame copy at a gap
-        # (amortised: one u16 per channel at each sync).
-        self.isr_cycles = (
-            c("icp1_isr") + 3 * c("cmp16") + 3 * c("branch") + 2 * c("ld_st_byte") + c("alu8")
-        )
-        self.isr_sync_extra_cycles = self.n_channels * 4 * c("ld_st_byte") + c("alu8") + c("branch")
+        n = self.n_channels
         num = self.prescaler * 1_000_000
-        if num == self.f_cpu_hz:
-            per_channel_conv = 0
+        if num == self.f_cpu_hz:  # 1 tick = 1 us (8 MHz, /8): the measured build, no conversion
+            conv = 0
         elif self.f_cpu_hz % num == 0 and (self.f_cpu_hz // num) & (self.f_cpu_hz // num - 1) == 0:
-            per_channel_conv = (self.f_cpu_hz // num).bit_length() - 1
-            per_channel_conv *= c("shift16_bit")
+            conv = ((self.f_cpu_hz // num).bit_length() - 1) * c("shift16_bit")
         else:
-            per_channel_conv = c("mul_u16_u16_u32") + c("div_u32")
-        # poll: compare frame counter, cli/sei copy of the channels, conversion, timeout test
-        self.poll_new_frame_cycles = (
-            c("call_ret") + 2 * c("ld_st_byte") + c("cmp16") + c("branch") + 2 * c("alu8")
-            + self.n_channels * (4 * c("ld_st_byte") + per_channel_conv) + 4 * c("ld_st_byte")
-        )
-        self.poll_idle_cycles = (
-            c("call_ret") + 2 * c("ld_st_byte") + c("cmp16") + c("branch")
-            + 8 * c("ld_st_byte") + c("add32") + c("cmp32") + c("branch")
-        )
+            conv = c("mul_u16_u16_u32") + c("div_u32")
+        self.isr_first_cycles = c("ppm_isr_first")
+        self.isr_unsynced_cycles = c("ppm_isr_unsynced")
+        self.isr_store_cycles = c("ppm_isr_store")
+        self.isr_reject_cycles = c("ppm_isr_reject")
+        self.isr_sync_reject_cycles = c("ppm_isr_sync_reject")
+        self.isr_sync_unsynced_cycles = c("ppm_isr_sync_unsynced")
+        self.isr_sync_accept_cycles = c("ppm_isr_sync_accept") + n * c("ppm_isr_copy_channel")
+        self.poll_idle_cycles = c("ppm_poll_idle")
+        self.poll_idle_lost_cycles = c("ppm_poll_idle_lost")
+        self.poll_loss_cycles = c("ppm_poll_loss")
+        self.poll_new_frame_cycles = (c("ppm_poll_new_frame")
+                                      + n * (c("ppm_poll_copy_channel") + conv))
 
     def reset(self) -> None:
         """Power-on state: unsynchronised, no frame, signal lost."""
@@ -128,31 +127,34 @@ class PpmDecoder:
         if not self.have_last:
             self.have_last = True
             self.last_icr = icr1
-            return self.isr_cycles
+            return self.isr_first_cycles
         period = (icr1 - self.last_icr) & 0xFFFF
         self.last_icr = icr1
         if period > self.sync_ticks:
+            cycles = self.isr_sync_unsynced_cycles
             if self.synced:
                 if self.index == self.n_channels:
                     self.frame_ticks = self.work[:]
                     self.frame_counter = (self.frame_counter + 1) & 0xFF
                     self.frames_ok += 1
+                    cycles = self.isr_sync_accept_cycles
                 else:
                     self.frames_rejected += 1
+                    cycles = self.isr_sync_reject_cycles
             self.synced = True
             self.index = 0
-            return self.isr_cycles + self.isr_sync_extra_cycles
+            return cycles
         if not self.synced:
-            return self.isr_cycles
+            return self.isr_unsynced_cycles
         if self.min_ticks < period < self.max_ticks and self.index < self.n_channels:
             self.work[self.index] = period
             self.index += 1
-        else:
-            if not self.min_ticks < period < self.max_ticks:
-                self.pulses_invalid += 1
-            self.frames_rejected += 1
-            self.synced = False
-        return self.isr_cycles
+            return self.isr_store_cycles
+        if not self.min_ticks < period < self.max_ticks:
+            self.pulses_invalid += 1
+        self.frames_rejected += 1
+        self.synced = False
+        return self.isr_reject_cycles
 
     # main-loop part ------------------------------------------------------------------------
 
@@ -166,9 +168,12 @@ class PpmDecoder:
             self.lost = False
             self.ever_received = True
             return self.poll_new_frame_cycles
-        if not self.lost and ((now_ticks - self.last_frame_ticks) & 0xFFFFFFFF) > self.loss_ticks:
+        if self.lost:
+            return self.poll_idle_lost_cycles
+        if ((now_ticks - self.last_frame_ticks) & 0xFFFFFFFF) > self.loss_ticks:
             self.lost = True
             self.losses += 1
             self.synced = False  # a long gap may have aliased over the 16-bit wrap
             self.have_last = False
+            return self.poll_loss_cycles
         return self.poll_idle_cycles

@@ -16,11 +16,24 @@ Two receive paths, both integer state machines charging the cost table:
 
 Float -> fixed rule (binary path), bit-exact with avr-gcc C `sat16((int32_t)(f * S))` where `f`
 is the float32 field, `S` the float32 constant 100.0f (deg -> cdeg), 1000.0f (rad/s -> mrad/s)
-or 100.0f (m/s^2 -> cm/s^2): the product is rounded to float32 (round to nearest, ties to even,
-as IEEE-754 and avr-libc's __mulsf3 do), truncated toward zero (__fixsfsi), then saturated to
-+-32767 / -32768 (`sat16`). NaN gives 0 and +-inf saturates [documented choice: C leaves the
-out-of-range cast undefined]. Charged as float_mul + float_to_s32 + a 32-bit clamp per field.
-The model does it with integers only (IEEE bit fields), never a Python float.
+or 100.0f (m/s^2 -> cm/s^2), as avr-libc does it (tools/avr/kl_vn100.c, checked on simavr):
+the product is rounded to float32 (round to nearest, ties to even, as IEEE-754 and avr-libc's
+__mulsf3 do), converted by avr-libc's __fixsfsi, then saturated to +32767 / -32768 (`sat16`).
+__fixsfsi truncates toward zero, and returns INT32_MIN (0x80000000) for NaN, +-inf and every
+|f * S| >= 2^31 (C leaves that cast undefined; this is what the avr-libc build does), so all of
+those become -32768 after sat16, even +inf and large positive values. The model does it with
+integers only (IEEE bit fields), never a Python float.
+
+Cycles (binary path): kernel-level ops of costs.toml fitted by least squares on avr-gcc + simavr
+(tools/avr/bench_vn100.c, `python3 -m tools.avr_calibrate --kernels`), charged on the path the
+C twin takes: per task run (`vn_task`), per byte read while hunting (`vn_hunt_byte`) or held
+(`vn_held_byte`), per examination of a held byte (`vn_exam_sync`, `vn_exam_header`,
+`vn_exam_crc`), per drop of the first held byte after a failure (`vn_drop`, `vn_drop_header`,
+`vn_drop_crc`) and per byte its memmove shifts (`vn_move_byte`): after a failure the C
+re-examines every held byte, so a resync costs what the held backlog makes it cost. A good
+packet adds one op per float field by how __mulsf3/__fixsfsi run on it (`vn_field_*`: zero,
+subnormal, |f*S| < 1, normal with its shift distance, |f*S| >= 2^31, product overflow, NaN/inf
+input); the fields' ops include the decode call's share.
 
 Firmware units of an `ImuSample`: yaw/pitch/roll cdeg (s16), p/q/r mrad/s (s16), ax/ay/az
 cm/s^2 (s16).
@@ -28,6 +41,7 @@ cm/s^2 (s16).
 
 from __future__ import annotations
 
+import struct
 from binascii import crc_hqx
 from dataclasses import dataclass
 
@@ -69,21 +83,33 @@ class ImuSample:
     az: int
 
 
-def float32_bits_to_fixed(bits: int, scale: int) -> int:
-    """`sat16((int32_t)(f * (float)scale))` for the float32 with IEEE bits `bits`, in integers.
+# How __mulsf3 + __fixsfsi run on a field (the cost classes of `float32_convert`).
+FIELD_ZERO, FIELD_SUBNORMAL, FIELD_TINY, FIELD_NORMAL, FIELD_BIG, FIELD_MUL_OVF, FIELD_NAN_INF = range(7)
+_INT32_MIN_SAT16 = _S16_MIN  # sat16(INT32_MIN): __fixsfsi's answer for NaN, inf, |x| >= 2^31
 
-    `scale` is a positive integer exactly representable in float32 (< 2**24).
+
+def float32_convert(bits: int, scale: int) -> tuple[int, int, int]:
+    """(`sat16((int32_t)(f * (float)scale))`, cost class, float32 exponent of the product) for
+    the float32 with IEEE bits `bits`, in integers, as avr-libc computes it (module docstring).
+
+    `scale` is a positive integer exactly representable in float32 (< 2**24). The exponent
+    (biased, 0..255) is that of the rounded product; it sets __fixsfsi's shift distance.
     """
     exp = (bits >> 23) & 0xFF
     neg = bits >> 31
+    mant = bits & 0x7FFFFF
     if exp == 0xFF:
-        if bits & 0x7FFFFF:
-            return 0  # NaN
-        return _S16_MIN if neg else _S16_MAX
+        return _INT32_MIN_SAT16, FIELD_NAN_INF, 0xFF
     if exp == 0:
-        return 0  # subnormal (or zero): |f * scale| < 1
-    prod = ((bits & 0x7FFFFF) | 0x800000) * scale  # exact, times 2**(exp - 150)
-    e = exp - 150
+        if not mant:
+            return 0, FIELD_ZERO, 0
+        prod = mant * scale  # subnormal: no implicit bit, times 2**-149
+        e = -149
+        cls = FIELD_SUBNORMAL
+    else:
+        prod = (mant | 0x800000) * scale  # exact, times 2**(exp - 150)
+        e = exp - 150
+        cls = FIELD_NORMAL
     n = prod.bit_length()
     if n > 24:  # round the product to a 24-bit significand, ties to even
         shift = n - 24
@@ -94,17 +120,24 @@ def float32_bits_to_fixed(bits: int, scale: int) -> int:
             q += 1
         prod = q
         e += shift
-    if e >= 0:
-        value = prod << e if e < 40 else 1 << 40  # far out of range either way
-    else:
-        value = prod >> -e if -e < 64 else 0
+    pexp = e + prod.bit_length() - 1 + 127  # biased exponent of the product
+    if pexp >= 0xFF:
+        return _INT32_MIN_SAT16, FIELD_MUL_OVF, 0xFF  # the product rounds to +-inf
+    if pexp >= 127 + 31:
+        return _INT32_MIN_SAT16, FIELD_BIG, pexp  # |f * S| >= 2^31
+    if pexp < 127:
+        return 0, (FIELD_TINY if cls == FIELD_NORMAL else cls), pexp  # |f * S| < 1
+    value = prod << e if e >= 0 else prod >> -e
     if neg:
         value = -value
-    if value > _S16_MAX:
-        return _S16_MAX
-    if value < _S16_MIN:
-        return _S16_MIN
-    return value
+    value = _S16_MAX if value > _S16_MAX else _S16_MIN if value < _S16_MIN else value
+    return value, cls, pexp
+
+
+def float32_bits_to_fixed(bits: int, scale: int) -> int:
+    """`sat16((int32_t)(f * (float)scale))` for the float32 with IEEE bits `bits`, in integers,
+    with avr-libc's __fixsfsi (INT32_MIN, so -32768, for NaN, +-inf and |f * S| >= 2^31)."""
+    return float32_convert(bits, scale)[0]
 
 
 def binary_layout_for(groups: int, fields: int) -> tuple[bytes, int, dict[int, int]]:
@@ -127,8 +160,16 @@ def binary_layout_for(groups: int, fields: int) -> tuple[bytes, int, dict[int, i
     return header, offset + 2, offsets
 
 
+# Product exponents (biased) of a normal field that __fixsfsi converts by shifting: 1 <= |x| < 2^31.
+_NORMAL_EXPS = range(127, 127 + 31)
+
+
 class Vn100BinaryReceiver:
-    """Byte-by-byte binary packet receiver (sans I/O; `feed` returns its cycles)."""
+    """Byte-by-byte binary packet receiver (sans I/O; `feed` returns its cycles).
+
+    The state is the C twin's: `buf` holds the bytes the firmware holds (empty while hunting,
+    buf[0] the sync byte otherwise), always examined up to its end between calls.
+    """
 
     def __init__(self, groups: int, fields: int, costs: CostTable) -> None:
         self.header, self.packet_len, offsets = binary_layout_for(groups, fields)
@@ -136,127 +177,166 @@ class Vn100BinaryReceiver:
         self._rate = offsets[_RATE_BIT]
         self._accel = offsets.get(_ACCEL_BIT)
         c = costs.cycles
-        get = c("ring_get") + c("call_ret")  # Serial.read()
-        self.scan_cycles = get + c("alu8") + c("branch")  # CPI 0xFA, BRNE
-        self.store_cycles = get + c("ld_st_byte") + c("crc16_byte") + c("cmp16") + c("branch")
-        self.header_cycles = self.store_cycles + c("alu8") + c("branch")
-        per_field = c("float_mul") + c("float_to_s32") + 2 * c("cmp32") + 2 * c("branch") + 4 * c(
-            "ld_st_byte"
-        )
-        n_fields = 6 + (3 if self._accel is not None else 0)
-        self.finalize_cycles = n_fields * per_field + c("call_ret") + 2 * c("ld_st_byte")
-        self.resync_cycles = c("call_ret") + 2 * c("ld_st_byte") + c("alu8")
+        self.task_cycles = c("vn_task")
+        self.hunt_cycles = c("vn_hunt_byte")
+        held = c("vn_held_byte")
+        self.sync_cycles = c("vn_exam_sync")
+        self.header_cycles = c("vn_exam_header")
+        self.crc_cycles = c("vn_exam_crc")
+        self.drop_cycles = c("vn_drop")
+        self.drop_header_cycles = c("vn_drop_header")
+        self.drop_crc_cycles = c("vn_drop_crc")
+        self.move_cycles = c("vn_move_byte")
+        # a byte read into the held buffer and examined at once (the steady state)
+        self.held_sync_cycles = held + self.sync_cycles
+        self.held_header_cycles = held + self.header_cycles
+        self.held_header_fail_cycles = held + self.drop_header_cycles
+        self.held_crc_cycles = held + self.crc_cycles
+        normal, rbit, rbyte, lbit = (c("vn_field_normal"), c("vn_field_rshift_bit"),
+                                     c("vn_field_rshift_byte"), c("vn_field_lshift_bit"))
+        # __fixsfsi shifts the 24-bit significand by 150 - exponent: bytes, then bits
+        by_exp = {x: normal + ((150 - x) >> 3) * rbyte + ((150 - x) & 7) * rbit if x < 150
+                  else normal + (x - 150) * lbit for x in _NORMAL_EXPS}
+        self._field_cycles = (c("vn_field_zero"), c("vn_field_subnormal"), c("vn_field_tiny"),
+                              0, c("vn_field_big"), c("vn_field_mul_ovf"), c("vn_field_nan_inf"))
+        self._normal_cycles = by_exp
+        self._fields = ((self._ypr, SCALE_CDEG), (self._rate, SCALE_MRAD)) + (
+            () if self._accel is None else ((self._accel, SCALE_CM),))
+        self.finalize_cycles = 9 * by_exp[140]  # a typical good packet's decode (flight.py)
         self.reset()
 
     def reset(self) -> None:
         """Empty parser buffer, hunting for sync, counters zero."""
         self.buf = bytearray()
-        self.in_packet = False
-        self.charged = 0  # bytes of buf already processed (charged)
         self.good = 0
         self.crc_failures = 0
         self.header_failures = 0
         self.bytes_skipped = 0
         self.bytes_fed = 0
 
+    @property
+    def in_packet(self) -> bool:
+        """True once a sync byte is held (collecting a packet)."""
+        return bool(self.buf)
+
     def needed(self) -> int:
         """Bytes still needed before the next packet could complete (>= 1)."""
-        if self.in_packet:
-            return self.packet_len - len(self.buf)
-        return self.packet_len
+        return self.packet_len - len(self.buf)
 
     def feed(self, data: bytes, stop_after_packet: bool = False) -> tuple[int, list[ImuSample], int]:
-        """Process `data`; returns (cycles, good samples, bytes consumed).
+        """Process `data` (one run of the IMU task); returns (cycles, good samples, bytes
+        consumed).
 
         With `stop_after_packet` the receiver stops right after the first good packet and
         reports how many bytes of `data` it consumed (the rest stay in the caller's ring).
         """
+        if type(data) is not bytes:
+            data = bytes(data)
         buf = self.buf
-        buf += data
-        cycles = 0
+        cycles = self.task_cycles
         samples: list[ImuSample] = []
         plen = self.packet_len
         header = self.header
         hend = 1 + len(header)
-        consumed_total = len(data)
-        while True:
-            if not self.in_packet:
-                i = buf.find(SYNC)
+        pos = 0
+        end = len(data)
+        while pos < end:
+            held = len(buf)
+            if not held:  # hunting: the common case between packets
+                i = data.find(SYNC, pos)
                 if i < 0:
-                    n = len(buf)
-                    self.bytes_skipped += n
-                    cycles += n * self.scan_cycles
-                    buf.clear()
+                    self.bytes_skipped += end - pos
+                    cycles += (end - pos) * self.hunt_cycles
+                    pos = end
                     break
-                if i:
-                    self.bytes_skipped += i
-                    del buf[:i]
-                cycles += (i + 1) * self.scan_cycles
-                self.in_packet = True
-                self.charged = 1
-            n = len(buf)
-            if self.charged < hend:
-                avail = n if n < hend else hend
-                bad = -1
-                for k in range(self.charged, avail):
-                    if buf[k] != header[k - 1]:
-                        bad = k
-                        break
-                if bad >= 0:
-                    cycles += (bad - self.charged + 1) * self.header_cycles + self.resync_cycles
-                    self.header_failures += 1
-                    self.bytes_skipped += 1
-                    del buf[:1]
-                    self.in_packet = False
-                    continue
-                cycles += (avail - self.charged) * self.header_cycles
-                self.charged = avail
-                if avail < hend:
-                    break
-            if n < plen:
-                cycles += (n - self.charged) * self.store_cycles
-                self.charged = n
-                break
-            cycles += (plen - self.charged) * self.store_cycles
-            self.charged = plen
-            self.in_packet = False
-            if crc_hqx(bytes(buf[1:plen]), 0):
-                self.crc_failures += 1
-                self.bytes_skipped += 1
-                cycles += self.resync_cycles
-                del buf[:1]
+                if i > pos:
+                    self.bytes_skipped += i - pos
+                    cycles += (i - pos) * self.hunt_cycles
+                buf.append(SYNC)
+                cycles += self.held_sync_cycles
+                pos = i + 1
                 continue
-            samples.append(self._decode(buf))
-            cycles += self.finalize_cycles
-            self.good += 1
-            del buf[:plen]
-            if stop_after_packet and buf:
-                # the bytes after the good packet go back to the caller's ring unprocessed
-                consumed_total = len(data) - len(buf)
-                buf.clear()
+            if held < hend:  # a header byte, compared as it arrives
+                b = data[pos]
+                pos += 1
+                buf.append(b)
+                if b == header[held - 1]:
+                    cycles += self.held_header_cycles
+                else:
+                    self.header_failures += 1
+                    cycles += self.held_header_fail_cycles + self._resync()
+                continue
+            take = plen - held if plen - held < end - pos else end - pos
+            buf += data[pos:pos + take]
+            pos += take
+            cycles += take * self.held_crc_cycles
+            if held + take < plen:
                 break
-        self.bytes_fed += consumed_total
-        return cycles, samples, consumed_total
+            if crc_hqx(buf[1:], 0):  # the running CRC over groups..CRC ends at 0
+                self.crc_failures += 1
+                cycles += self.drop_crc_cycles + self._resync()
+                continue
+            sample, decode_cycles = self._decode(buf)
+            samples.append(sample)
+            cycles += decode_cycles
+            self.good += 1
+            buf.clear()
+            if stop_after_packet and pos < end:
+                break  # the bytes after the good packet go back to the caller's ring
+        self.bytes_fed += pos
+        return cycles, samples, pos
 
-    def _decode(self, buf: bytearray) -> ImuSample:
-        conv = float32_bits_to_fixed
-        fb = int.from_bytes
-        o = self._ypr
-        yaw = conv(fb(buf[o:o + 4], "little"), SCALE_CDEG)
-        pitch = conv(fb(buf[o + 4:o + 8], "little"), SCALE_CDEG)
-        roll = conv(fb(buf[o + 8:o + 12], "little"), SCALE_CDEG)
-        o = self._rate
-        p = conv(fb(buf[o:o + 4], "little"), SCALE_MRAD)
-        q = conv(fb(buf[o + 4:o + 8], "little"), SCALE_MRAD)
-        r = conv(fb(buf[o + 8:o + 12], "little"), SCALE_MRAD)
-        o = self._accel
-        if o is None:
-            ax = ay = az = 0
-        else:
-            ax = conv(fb(buf[o:o + 4], "little"), SCALE_CM)
-            ay = conv(fb(buf[o + 4:o + 8], "little"), SCALE_CM)
-            az = conv(fb(buf[o + 8:o + 12], "little"), SCALE_CM)
-        return ImuSample(yaw, pitch, roll, p, q, r, ax, ay, az)
+    def _resync(self) -> int:
+        """Drop the failed sync byte and re-examine the held bytes as the C does (its
+        drop_first + examine loop); returns the cycles of the memmoves and examinations."""
+        buf = self.buf
+        header = self.header
+        hend = 1 + len(header)
+        cycles = 0
+        while True:
+            del buf[:1]
+            self.bytes_skipped += 1
+            n = len(buf)
+            cycles += n * self.move_cycles
+            i = buf.find(SYNC)
+            if i < 0:
+                i = n
+            if i:  # non-sync bytes at the front: each its own drop and memmove of the rest
+                self.bytes_skipped += i
+                cycles += i * self.drop_cycles + (i * n - i * (i + 1) // 2) * self.move_cycles
+                del buf[:i]
+                n -= i
+            if not n:
+                return cycles
+            cycles += self.sync_cycles
+            for k in range(1, hend if n > hend else n):
+                if buf[k] != header[k - 1]:
+                    self.header_failures += 1
+                    cycles += self.drop_header_cycles
+                    break
+                cycles += self.header_cycles
+            else:
+                if n > hend:
+                    cycles += (n - hend) * self.crc_cycles
+                return cycles
+
+    def _decode(self, buf: bytearray) -> tuple[ImuSample, int]:
+        conv = float32_convert
+        fixed = self._field_cycles
+        normal = self._normal_cycles
+        vals = []
+        cycles = 0
+        for o, scale in self._fields:
+            for bits in _UNPACK3(buf, o):
+                v, cls, pexp = conv(bits, scale)
+                vals.append(v)
+                cycles += normal[pexp] if cls == FIELD_NORMAL else fixed[cls]
+        if self._accel is None:
+            vals += (0, 0, 0)
+        return ImuSample(*vals), cycles
+
+
+_UNPACK3 = struct.Struct("<3I").unpack_from
 
 
 _HEX = {c: i for i, c in enumerate(b"0123456789ABCDEF")}

@@ -33,10 +33,13 @@ from binascii import crc_hqx
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from types import MappingProxyType
+from typing import Any
 
 import numpy as np
+from scipy.optimize import nnls
 
-from firmware_model.cycles import CostTable
+from firmware_model.cycles import CostTable, OpCost
 from firmware_model.errors import CostTableError
 from firmware_model.fixedpoint import div_trunc, to_s32
 from tools.avr_bench import (
@@ -45,6 +48,13 @@ from tools.avr_bench import (
     missing_tools,
     run_bench,
     toolchain_versions,
+)
+from tools.avr_conformance import (
+    KERNELS,
+    ConformanceError,
+    all_vectors,
+    ppm_kernel,
+    run_conformance,
 )
 
 PRIM_SOURCE = BENCH_DIR / "bench_prim.c"
@@ -171,6 +181,11 @@ def _digit(rng: np.random.Generator) -> tuple[bytes, bytes | None]:
     return struct.pack("<H", v), struct.pack("<BH", ord("0") + v % 10, v // 10)
 
 
+def _serial_write(rng: np.random.Generator) -> tuple[bytes, bytes | None]:
+    c = int(rng.integers(0, 256))
+    return bytes([c]), bytes([1, c])
+
+
 def _isr(rng: np.random.Generator) -> tuple[bytes, bytes | None]:
     return b"\x00", None
 
@@ -193,6 +208,9 @@ PRIM_OPS: tuple[PrimOp, ...] = (
     PrimOp("isr_entry_exit", 15,
            "minimal ISR (uint8_t counter++) entry + exit: CALL-entered total + 3 - 5-cycle body",
            _isr, adjust=ISR_ENTRY_EXTRA_CYCLES - MIN_ISR_BODY_CYCLES),
+    PrimOp("serial_write", 16,
+           "Serial.write(c): out-of-line call, 256-byte TX ring, not-full path (as bench_logger.c)",
+           _serial_write),
 )
 
 
@@ -313,77 +331,199 @@ def format_table(ms: Sequence[Measurement], table: CostTable) -> str:
     return "\n".join(out)
 
 
-# Kernel-level ops (proposed: the packaged table does not have them yet): a whole kernel call
-# or one ISR path whose cycles do not depend on the data, from the conformance benches. Each
-# maps to (conformance row, path or None for every path of the row).
-KERNEL_OPS: dict[str, tuple[str, str | None]] = {
-    "pid_step": ("pid", None),
-    "mix": ("mixer", None),
-    "mix_disarmed": ("mixer_disarmed", None),
-    "log_bin_record": ("log_bin", None),
-    "ppm_isr_first": ("ppm_isr", "first"),
-    "ppm_isr_unsynced": ("ppm_isr", "unsynced"),
-    "ppm_isr_store": ("ppm_isr", "store"),
-    "ppm_isr_reject": ("ppm_isr", "reject"),
-    "ppm_isr_sync": ("ppm_isr", "sync_reject"),
-    "ppm_isr_sync_unsynced": ("ppm_isr", "sync_unsynced"),
-    "ppm_isr_sync_accept": ("ppm_isr", "sync_accept"),
-    "ppm_poll_idle": ("ppm_poll", "idle"),
-    "ppm_poll_idle_lost": ("ppm_poll", "idle_lost"),
-    "ppm_poll_loss": ("ppm_poll", "loss"),
-    "ppm_poll_new_frame": ("ppm_poll", "new_frame"),
-}
+# --------------------------------------------------------------------------------------------
+# Kernel-level ops: fitted on the conformance benches
 
 
 @dataclass(frozen=True)
-class KernelFigure:
-    """A kernel-level op measured from a conformance bench."""
+class KernelOp:
+    """A kernel-level op of costs.toml: one count is `unit`, in conformance kernel `kernel`."""
 
     name: str
-    row: str
-    path: str | None
-    cycles: tuple[int, ...]
-    bench: str
+    kernel: str
+    unit: str
+
+
+KERNEL_OPS: tuple[KernelOp, ...] = (
+    KernelOp("pid_step", "pid", "one kl_pid_step call, clamped error (roll, pitch)"),
+    KernelOp("pid_step_wrap", "pid", "one kl_pid_step call, wrapped heading error (yaw)"),
+    KernelOp("mix", "mixer", "one kl_mix call, armed"),
+    KernelOp("mix_disarmed", "mixer", "one kl_mix call, disarmed (all off)"),
+    KernelOp("log_bin_record", "logger", "one binary DEFAULT_LAYOUT record: sync, LEN, payload, "
+             "CRC-16, every Serial.write"),
+    KernelOp("log_text_record", "logger", "one text DEFAULT_LAYOUT record without its digits: "
+             "per-field calls, commas, CR LF"),
+    KernelOp("log_text_digit16", "logger", "one decimal digit of an 8/16-bit field "
+             "(__udivmodhi4, digit store, Serial.write)"),
+    KernelOp("log_text_digit32", "logger", "one decimal digit of a 32-bit field "
+             "(__udivmodsi4, digit store, Serial.write)"),
+    KernelOp("log_text_minus", "logger", "the sign of a negative field (test, '-', negation)"),
+    KernelOp("vn_task", "vn100", "one IMU task run (kl_vn_task call, the final empty read)"),
+    KernelOp("vn_hunt_byte", "vn100", "one byte read and skipped while hunting for sync"),
+    KernelOp("vn_held_byte", "vn100", "one byte read into the held buffer (examine call)"),
+    KernelOp("vn_exam_sync", "vn100", "examining a held sync byte at position 0"),
+    KernelOp("vn_exam_header", "vn100", "examining a header byte that matches (compare, CRC)"),
+    KernelOp("vn_exam_crc", "vn100", "examining a payload or CRC byte (CRC step)"),
+    KernelOp("vn_drop", "vn100", "dropping a non-sync byte at position 0 (drop_first call)"),
+    KernelOp("vn_drop_header", "vn100", "a header mismatch: compare, counter, drop_first call"),
+    KernelOp("vn_drop_crc", "vn100", "a CRC failure: counter, drop_first call"),
+    KernelOp("vn_move_byte", "vn100", "one byte shifted by drop_first's memmove"),
+    KernelOp("vn_field_zero", "vn100", "one float field +-0 (__mulsf3, __fixsfsi, sat16, "
+             "1/9 of the decode call)"),
+    KernelOp("vn_field_subnormal", "vn100", "one subnormal float field"),
+    KernelOp("vn_field_tiny", "vn100", "one float field with |f*S| < 1"),
+    KernelOp("vn_field_normal", "vn100", "one float field with 1 <= |f*S| < 2^31, no shift"),
+    KernelOp("vn_field_rshift_bit", "vn100", "one bit of __fixsfsi's right shift (exponent < 150)"),
+    KernelOp("vn_field_rshift_byte", "vn100", "one byte of __fixsfsi's right shift"),
+    KernelOp("vn_field_lshift_bit", "vn100", "one bit of __fixsfsi's left shift (exponent > 150)"),
+    KernelOp("vn_field_big", "vn100", "one float field with |f*S| >= 2^31 (INT32_MIN)"),
+    KernelOp("vn_field_mul_ovf", "vn100", "one float field whose product overflows to inf"),
+    KernelOp("vn_field_nan_inf", "vn100", "one NaN or inf float field"),
+    KernelOp("ppm_isr_first", "ppm", "TIMER1_CAPT, first capture after reset or loss"),
+    KernelOp("ppm_isr_unsynced", "ppm", "TIMER1_CAPT, a pulse while unsynchronised"),
+    KernelOp("ppm_isr_store", "ppm", "TIMER1_CAPT, a valid pulse stored"),
+    KernelOp("ppm_isr_reject", "ppm", "TIMER1_CAPT, an invalid pulse or too many (desync)"),
+    KernelOp("ppm_isr_sync_reject", "ppm", "TIMER1_CAPT, a sync gap ending a bad frame"),
+    KernelOp("ppm_isr_sync_unsynced", "ppm", "TIMER1_CAPT, a sync gap while unsynchronised"),
+    KernelOp("ppm_isr_sync_accept", "ppm", "TIMER1_CAPT, a sync gap accepting a frame, "
+             "without the per-channel copy"),
+    KernelOp("ppm_isr_copy_channel", "ppm", "one channel of the ISR's frame copy"),
+    KernelOp("ppm_poll_idle", "ppm", "kl_ppm_poll, no new frame, loss timeout not reached"),
+    KernelOp("ppm_poll_idle_lost", "ppm", "kl_ppm_poll, no new frame, signal already lost"),
+    KernelOp("ppm_poll_loss", "ppm", "kl_ppm_poll declaring the loss (resyncs the ISR)"),
+    KernelOp("ppm_poll_new_frame", "ppm", "kl_ppm_poll taking a new frame, without the "
+             "per-channel copy"),
+    KernelOp("ppm_poll_copy_channel", "ppm", "one channel of the poll's cli/sei frame copy"),
+)
+
+# The PPM bench is built for several channel counts so the per-channel copy is identifiable.
+PPM_CALIBRATION_CHANNELS = (5, 7, 9)
+KERNEL_VECTORS = 3000
+KERNEL_SEED = 20240611
+_PROBE_BITS = 40  # each op's count sits in its own 40-bit field of the probe table's charge
+
+
+@dataclass(frozen=True)
+class KernelFit:
+    """A kernel-level op fitted on the conformance benches."""
+
+    op: KernelOp
+    value: float  # the least-squares figure before rounding
+    vectors: int  # vectors in the fit of its kernel
+    used: int  # vectors that charged this op at least once
+    max_rel_residual: float  # the kernel's worst |model - measured| / measured, rounded figures
+    benches: tuple[str, ...]
 
     @property
     def figure(self) -> int:
-        """The mean, rounded half up."""
-        return int(math.floor(float(np.mean(self.cycles)) + 0.5))
+        """The cost-table figure: the fitted value rounded half up, at least 1."""
+        return max(1, int(math.floor(self.value + 0.5)))
 
     def source(self, versions: dict[str, str]) -> str:
-        """The `source` string for this op."""
-        where = f"path {self.path} of {self.row}" if self.path else self.row
+        """The `source` string for this op (no double quotes or backslashes)."""
+        benches = ", ".join(f"tools/avr/{b}" for b in self.benches)
         return (
-            f"measured: tools/avr/{self.bench}, {where}; avr-gcc {versions.get('avr-gcc', '?')} "
-            f"-Os -mmcu=atmega328p, simavr {versions.get('simavr', '?')}; mean of "
-            f"{len(self.cycles)} conformance vectors (min {min(self.cycles)}, max "
-            f"{max(self.cycles)}), net of the empty bracket"
-            + ("; ISR entered by CALL + 3 for response and JMP" if self.row == "ppm_isr" else "")
-            + "; regenerate: python3 -m tools.avr_calibrate --kernels"
-        ).replace('"', "'")
+            f"measured: {benches}, {self.op.unit}; avr-gcc {versions.get('avr-gcc', '?')} -Os "
+            f"-mmcu=atmega328p, avr-libc {versions.get('avr-libc', '?')}, simavr "
+            f"{versions.get('simavr', '?')}; non-negative least squares of relative residuals "
+            f"over {self.vectors} conformance vectors ({self.used} use it), fit {self.value:.2f}, "
+            f"kernel max |residual| {100 * self.max_rel_residual:.1f} %; net of the empty bracket"
+            + ("; ISR entered by CALL + 3 for response and JMP" if self.op.name.startswith(
+                "ppm_isr") else "")
+            + "; regenerate: python3 -m tools.avr_calibrate --kernels --write PATH"
+        ).replace('"', "'").replace("\\", "/")
 
 
-def kernel_figures(build_dir: Path, n: int, seed: int) -> list[KernelFigure]:
-    """Run the conformance benches and collect the kernel-level ops of KERNEL_OPS."""
-    from tools.avr_conformance import KERNELS, all_vectors, run_conformance
+def probe_table(names: Sequence[str], base: CostTable) -> CostTable:
+    """A table charging op `names[i]` 2^(40 (i+1)) cycles and every other op 1, so a kernel
+    call's charge spells out how many times it charged each op (and anything else)."""
+    # the primitives too: a table being calibrated for the first time may lack them
+    entries = {n: OpCost(n, 1, "probe", "estimate")
+               for n in (*base.entries, *(op.name for op in PRIM_OPS))}
+    for i, n in enumerate(names):
+        entries[n] = OpCost(n, 1 << (_PROBE_BITS * (i + 1)), "probe", "estimate")
+    return CostTable(MappingProxyType(entries), "<calibration probe>")
 
-    reports = {}
-    benches = {}
-    for k in KERNELS.values():
-        for r in run_conformance(k, all_vectors(k, n, seed), build_dir):
-            reports[r.name] = r
-            benches[r.name] = k.sources[0]
-    out = []
-    for name, (row, path) in KERNEL_OPS.items():
-        r = reports.get(row)
-        if r is None:
-            continue
-        if path is None:
-            cycles = r.measured
-        else:
-            cycles = r.by_path().get(path, ((), ()))[0]
-        if cycles:
-            out.append(KernelFigure(name, row, path, tuple(cycles), benches[row]))
+
+def _decode_counts(charge: int, n_ops: int) -> tuple[list[int], int]:
+    mask = (1 << _PROBE_BITS) - 1
+    return [(charge >> (_PROBE_BITS * (i + 1))) & mask for i in range(n_ops)], charge & mask
+
+
+def _kernel_variants(kernel: str) -> list[Any]:
+    if kernel == "ppm":
+        return [ppm_kernel(c) for c in PPM_CALIBRATION_CHANNELS]
+    return [KERNELS[kernel]]
+
+
+def fit_kernel(kernel: str, build_dir: Path, n: int = KERNEL_VECTORS, seed: int = KERNEL_SEED,
+               base: CostTable | None = None) -> list[KernelFit]:
+    """Run `kernel`'s conformance bench(es) and fit its kernel-level ops by least squares.
+
+    The model runs with a probe table, so every vector yields the count of each op it charged
+    on the path it took; the measured cycles are then fitted as counts x figures minimising
+    the relative residuals (non-negative figures). Raises CalibrationError when the model
+    charges anything but this kernel's ops, when an op is never exercised, or when the C and
+    the model disagree on an output.
+    """
+    ops = [op for op in KERNEL_OPS if op.kernel == kernel]
+    names = [op.name for op in ops]
+    probe = probe_table(names, base if base is not None else CostTable.load())
+    rows: list[list[int]] = []
+    measured: list[int] = []
+    benches: list[str] = []
+    for k in _kernel_variants(kernel):
+        benches.append(k.sources[0])
+        for r in run_conformance(k, all_vectors(k, n, seed), build_dir, probe):
+            if r.mismatches:
+                m = r.mismatches[0]
+                raise CalibrationError(f"{r.name}: C and model disagree at vector {m.index}")
+            for charge, cycles in zip(r.model, r.measured, strict=True):
+                counts, leak = _decode_counts(charge, len(ops))
+                if leak:
+                    raise CalibrationError(f"{r.name}: the model charges {leak} cycles of ops "
+                                           f"outside {kernel}'s kernel-level ops")
+                rows.append(counts)
+                measured.append(cycles)
+    x = np.array(rows, dtype=float)
+    y = np.array(measured, dtype=float)
+    unused = [names[j] for j in range(len(ops)) if not x[:, j].any()]
+    if unused:
+        raise CalibrationError(f"{kernel}: no vector exercises {', '.join(unused)}")
+    values, _ = nnls(x / y[:, None], np.ones(len(y)), maxiter=50 * len(ops))
+    figures = np.array([max(1, int(math.floor(v + 0.5))) for v in values], dtype=float)
+    worst = float(np.max(np.abs(x @ figures - y) / y))
+    used = (x > 0).sum(axis=0)
+    return [KernelFit(op, float(values[j]), len(y), int(used[j]), worst,
+                      tuple(dict.fromkeys(benches)))
+            for j, op in enumerate(ops)]
+
+
+def kernel_fits(build_dir: Path, n: int = KERNEL_VECTORS, seed: int = KERNEL_SEED,
+                base: CostTable | None = None) -> list[KernelFit]:
+    """Every kernel-level op, fitted kernel by kernel."""
+    out: list[KernelFit] = []
+    for kernel in dict.fromkeys(op.kernel for op in KERNEL_OPS):
+        out.extend(fit_kernel(kernel, build_dir, n, seed, base))
+    return out
+
+
+def format_kernel_table(fits: Sequence[KernelFit], table: CostTable) -> str:
+    """Markdown table: op, current cycles, fitted value and figure, vectors using it, unit."""
+    out = ["| op | current | fit | figure | vectors (using it) | kernel max residual | unit |",
+           "|---|---:|---:|---:|---:|---:|---|"]
+    for f in fits:
+        cur = table.cycles(f.op.name) if f.op.name in table.entries else "-"
+        out.append(f"| {f.op.name} | {cur} | {f.value:.2f} | {f.figure} | {f.vectors} "
+                   f"({f.used}) | {100 * f.max_rel_residual:.1f} % | {f.op.unit} |")
+    return "\n".join(out)
+
+
+def append_ops(text: str, rows: dict[str, tuple[int, str]]) -> str:
+    """`text` with a `[ops.<name>]` table (kind "measured") appended per entry of `rows`."""
+    out = text if text.endswith("\n") else text + "\n"
+    for name, (cycles, source) in rows.items():
+        out += f'\n[ops.{name}]\ncycles = {cycles}\nsource = "{source}"\nkind = "measured"\n'
     return out
 
 
@@ -399,9 +539,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--op", action="append", choices=[op.name for op in PRIM_OPS],
                     help="only this op (repeatable)")
     ap.add_argument("--kernels", action="store_true",
-                    help="also measure the kernel-level ops (KERNEL_OPS) from the conformance "
-                         "benches: print them as TOML to append, and --write updates those "
-                         "the table already has")
+                    help="also measure the kernel-level ops (KERNEL_OPS) on the conformance "
+                         "benches and fit them by least squares; --write then rewrites them "
+                         "too (appending the ones the table lacks)")
     ap.add_argument("--build-dir", type=Path, help="keep build artifacts here")
     args = ap.parse_args(argv)
     if not 1 <= args.vectors <= 0xFFFF:
@@ -419,31 +559,30 @@ def main(argv: Sequence[str] | None = None) -> int:
         with tempfile.TemporaryDirectory(prefix="kaylion-cal-") as tmp:
             build = args.build_dir or Path(tmp)
             ms = calibrate(args.vectors, args.seed, build, args.op or ())
-            kfs = kernel_figures(build, 3000, 20240611) if args.kernels else []
-    except (AvrBenchError, CalibrationError, CostTableError) as err:
+            kfs = kernel_fits(build, base=table) if args.kernels else []
+    except (AvrBenchError, CalibrationError, CostTableError, ConformanceError) as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
     print(format_table(ms, table))
     versions = toolchain_versions()
     if kfs:
-        print("\n# kernel-level ops measured on the conformance benches (append the missing ones)")
-        for kf in kfs:
-            state = "in the table" if kf.name in table.entries else "proposed"
-            print(f"\n# {state}\n[ops.{kf.name}]\ncycles = {kf.figure}\n"
-                  f'source = "{kf.source(versions)}"\nkind = "measured"')
+        print()
+        print(format_kernel_table(kfs, table))
     if table_path:
-        updates = {m.op.name: (m.figure, source_text(m, versions)) for m in ms
-                   if m.op.name in table.entries}
-        updates.update({kf.name: (kf.figure, kf.source(versions)) for kf in kfs
-                        if kf.name in table.entries})
+        figures = {m.op.name: (m.figure, source_text(m, versions)) for m in ms}
+        figures.update({kf.op.name: (kf.figure, kf.source(versions)) for kf in kfs})
+        updates = {k: v for k, v in figures.items() if k in table.entries}
+        missing = {k: v for k, v in figures.items() if k not in table.entries}
         try:
             text = rewrite_cost_table(table_path.read_text(encoding="utf-8"), updates)
         except CalibrationError as err:
             print(f"error: {table_path}: {err}", file=sys.stderr)
             return 2
+        text = append_ops(text, missing) if missing else text
         table_path.write_text(text, encoding="utf-8")
         CostTable.load(table_path)  # the rewritten file must still load
-        print(f"\nwrote {len(updates)} measured ops to {table_path}")
+        print(f"\nwrote {len(figures)} measured ops to {table_path}"
+              + (f" ({len(missing)} appended)" if missing else ""))
     return 0
 
 

@@ -47,6 +47,7 @@ import tempfile
 from binascii import crc_hqx
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
+from functools import partial
 from pathlib import Path
 from typing import Any
 
@@ -181,33 +182,21 @@ def pid_vectors(rng: np.random.Generator, n: int) -> list[PidVector]:
     return out
 
 
-def mix_in_domain(v: MixVector) -> bool:
-    """Whether the int16_t motor sums of the C mixer are exact for `v` (kl_mixer.c).
-
-    With S = |roll| + |pitch| + |yaw|: every motor difference is within +-S, the throttle
-    after the top reduction within vbat - S .. vbat, so the sums stay in int16_t when
-    S + vbat <= 32767 and 2 S - vbat <= 32768.
-    """
-    s = abs(v.roll_mv) + abs(v.pitch_mv) + abs(v.yaw_mv)
-    return s + v.vbat_mv <= 32767 and 2 * s - v.vbat_mv <= 32768
-
-
 def mix_vectors(rng: np.random.Generator, n: int) -> list[MixVector]:
-    """`n` mixer vectors inside the int16_t domain: both clamps, throttle reduction, disarmed."""
+    """`n` mixer vectors: both clamps, throttle reduction, disarmed, and commands up to the
+    int16_t limits (sums far outside int16_t: the C sums are int32_t, kl_mixer.c)."""
     out: list[MixVector] = []
-    while len(out) < n:
+    for _ in range(n):
         vbat = _edge_or_uniform(rng, 1000, 5000, (1000, 3700, 5000))
-        span = int(rng.choice([200, 2000, 6000]))
-        v = MixVector(
+        span = int(rng.choice([200, 2000, 6000, 32767]))
+        out.append(MixVector(
             vbat_mv=vbat,
             throttle_mv=_edge_or_uniform(rng, -2000, 7000, (-32768, -1, 0, vbat, vbat + 1, 32767)),
-            roll_mv=int(rng.integers(-span, span + 1)),
-            pitch_mv=int(rng.integers(-span, span + 1)),
-            yaw_mv=int(rng.integers(-span, span + 1)),
+            roll_mv=_edge_or_uniform(rng, -span, span, (-32768, 32767)),
+            pitch_mv=_edge_or_uniform(rng, -span, span, (-32768, 32767)),
+            yaw_mv=_edge_or_uniform(rng, -span, span, (-32768, 32767)),
             armed=bool(rng.random() > 0.03),
-        )
-        if mix_in_domain(v):
-            out.append(v)
+        ))
     return out
 
 
@@ -246,7 +235,7 @@ def _mix_model(v: MixVector, costs: CostTable) -> tuple[bytes, int, str]:
     meter = CycleMeter(costs)
     mixer = Mixer(MixerConfig(v.vbat_mv), meter)
     o = mixer(v.throttle_mv, v.roll_mv, v.pitch_mv, v.yaw_mv, v.armed)
-    return (struct.pack("<4h4BhB", *o.motor_mv, *o.compare, o.throttle_mv, int(o.saturated)),
+    return (struct.pack("<4h4BiB", *o.motor_mv, *o.compare, o.throttle_mv, int(o.saturated)),
             meter.total, "mixer" if v.armed else "mixer_disarmed")
 
 
@@ -269,9 +258,10 @@ ISR_ENTRY_EXTRA_CYCLES = 4 + 3 - 4
 PPM_SYNC_TICKS, PPM_MIN_TICKS, PPM_MAX_TICKS = 2700, 750, 2250
 
 
-def ppm_events(rng: np.random.Generator, n: int) -> list[PpmEvent]:
-    """A PPM edge stream with polls every 5 ms: good frames, limit pulses, bad counts, noise,
-    dropouts (some longer than the 65.536 ms Timer1 wrap) and a u32 clock wrap."""
+def ppm_events(rng: np.random.Generator, n: int, channels: int = 7) -> list[PpmEvent]:
+    """A PPM edge stream with polls every 5 ms: good frames of `channels` pulses, limit
+    pulses, bad counts, noise, dropouts (some longer than the 65.536 ms Timer1 wrap) and a
+    u32 clock wrap."""
     out: list[PpmEvent] = []
     t = int(rng.choice([0, int(rng.integers(0, 1 << 32)), (1 << 32) - 3_000_000]))
     next_poll = t + 5000
@@ -288,12 +278,13 @@ def ppm_events(rng: np.random.Generator, n: int) -> list[PpmEvent]:
     while len(out) < n:
         kind = rng.random()
         if kind < 0.55:
-            widths = [int(w) for w in rng.integers(1000, 2001, 7)]
+            widths = [int(w) for w in rng.integers(1000, 2001, channels)]
         elif kind < 0.7:
             widths = [int(rng.choice(limits)) if rng.random() < 0.5 else int(rng.integers(760, 2240))
-                      for _ in range(7)]
+                      for _ in range(channels)]
         elif kind < 0.8:
-            widths = [int(w) for w in rng.integers(1000, 2001, int(rng.choice([5, 6, 8, 9])))]
+            bad = channels + int(rng.choice([-2, -1, 1, 2]))
+            widths = [int(w) for w in rng.integers(1000, 2001, max(bad, 1))]
         elif kind < 0.9:
             widths = [int(w) for w in rng.integers(1, 3000, int(rng.integers(1, 12)))]
         else:
@@ -313,29 +304,41 @@ def _ppm_encode(e: PpmEvent) -> bytes:
     return struct.pack("<BI", 1, e.value)
 
 
-def flight_ppm_decoder(costs: CostTable) -> PpmDecoder:
-    """The PPM decoder exactly as flight.py builds it from the packaged kaylion_firmware.toml."""
+def flight_ppm_decoder(costs: CostTable, channels: int | None = None) -> PpmDecoder:
+    """The PPM decoder exactly as flight.py builds it from the packaged kaylion_firmware.toml
+    (with `channels` instead of its channel count when given: the calibration's builds)."""
     st = load_settings()
     return PpmDecoder(
-        f_cpu_hz=st.f_cpu_hz, timer1_prescaler=st.timer1_prescaler, channels=st.ppm_channels,
+        f_cpu_hz=st.f_cpu_hz, timer1_prescaler=st.timer1_prescaler,
+        channels=st.ppm_channels if channels is None else channels,
         sync_gap_us=st.ppm_sync_gap_us, min_pulse_us=st.ppm_min_pulse_us,
         max_pulse_us=st.ppm_max_pulse_us, loss_timeout_ms=st.ppm_loss_timeout_ms, costs=costs)
 
 
-def ppm_defines() -> tuple[tuple[str, str], ...]:
+def ppm_defines(channels: int | None = None) -> tuple[tuple[str, str], ...]:
     """kl_ppm.c's compile-time constants from the same settings (one source of truth)."""
-    dec = flight_ppm_decoder(CostTable.load())
-    if dec.n_channels != 7 or dec.ticks_to_us(1000) != 1000:
+    dec = flight_ppm_decoder(CostTable.load(), channels)
+    if dec.ticks_to_us(1000) != 1000:
         raise ConformanceError(
-            "kl_ppm.c is written for 7 channels and 1 Timer1 tick = 1 us (8 MHz, /8); "
-            f"the settings give {dec.n_channels} channels, {dec.ticks_to_us(1000)} us per 1000 ticks")
-    return (("KL_BENCH", "1"), ("SYNC_TICKS", f"{dec.sync_ticks}u"),
-            ("MIN_TICKS", f"{dec.min_ticks}u"), ("MAX_TICKS", f"{dec.max_ticks}u"),
-            ("LOSS_TICKS", f"{dec.loss_ticks}UL"))
+            "kl_ppm.c is written for 1 Timer1 tick = 1 us (8 MHz, /8); "
+            f"the settings give {dec.ticks_to_us(1000)} us per 1000 ticks")
+    return (("KL_BENCH", "1"), ("KL_PPM_CHANNELS", str(dec.n_channels)),
+            ("SYNC_TICKS", f"{dec.sync_ticks}u"), ("MIN_TICKS", f"{dec.min_ticks}u"),
+            ("MAX_TICKS", f"{dec.max_ticks}u"), ("LOSS_TICKS", f"{dec.loss_ticks}UL"))
 
 
-def _ppm_model(costs: CostTable) -> Callable[[PpmEvent], tuple[bytes, int, str]]:
-    dec = flight_ppm_decoder(costs)
+def _ppm_model_for(channels: int | None
+                   ) -> Callable[[CostTable], Callable[[PpmEvent], tuple[bytes, int, str]]]:
+    def factory(costs: CostTable) -> Callable[[PpmEvent], tuple[bytes, int, str]]:
+        return _ppm_model(costs, channels)
+    return factory
+
+
+def _ppm_model(costs: CostTable, channels: int | None = None
+               ) -> Callable[[PpmEvent], tuple[bytes, int, str]]:
+    dec = flight_ppm_decoder(costs, channels)
+    n = dec.n_channels
+    state_fmt = f"<BBBH{n}H{n}HBB{n}HIB"
 
     def step(e: PpmEvent) -> tuple[bytes, int, str]:
         if e.kind == "capture":
@@ -359,7 +362,7 @@ def _ppm_model(costs: CostTable) -> Callable[[PpmEvent], tuple[bytes, int, str]]
                     else "idle_lost" if was_lost else "idle")
             row = f"ppm_poll:{path}"
         state = struct.pack(
-            "<BBBH7H7HBB7HIB", int(dec.have_last), int(dec.synced), dec.index, dec.last_icr,
+            state_fmt, int(dec.have_last), int(dec.synced), dec.index, dec.last_icr,
             *dec.work, *dec.frame_ticks, dec.frame_counter, dec.seen_counter,
             *dec.channels_us, dec.last_frame_ticks, int(dec.lost))
         return state, cycles, row
@@ -422,35 +425,24 @@ class VnChunk:
     data: bytes
 
 
-def vn_float_in_domain(bits: int, scale: int) -> bool:
-    """Whether `(int32_t)(f * scale)` is defined in C for the float32 `bits`: not NaN or inf
-    and |f * scale| < 2^31 after float32 rounding. Outside it avr-libc's __fixsfsi returns
-    INT32_MIN where vn100_rx documents its own choice (see test_vn100_out_of_int32_range)."""
-    f = np.array(bits & 0xFFFF_FFFF, dtype=np.uint32).view(np.float32)
-    with np.errstate(all="ignore"):
-        prod = np.float32(f) * np.float32(scale)
-    return bool(np.isfinite(prod)) and abs(float(prod)) < 2.0**31
-
-
 def _vn_float_bits(rng: np.random.Generator, scale: int) -> int:
-    """A float32 field in the C-defined domain: in range, saturating s16, edges, specials."""
-    while True:
-        r = rng.random()
-        if r < 0.6:  # in range after scaling: angles, rates, accelerations
-            x = np.float32(rng.uniform(-400.0, 400.0) if rng.random() < 0.5 else rng.normal(0, 3))
-            b = int(np.array(x, dtype=np.float32).view(np.uint32))
-        elif r < 0.75:  # saturating s16 but inside int32
-            x = np.float32(rng.choice([-1.0, 1.0]) * 10.0 ** rng.uniform(2.5, 9.5))
-            b = int(np.array(x, dtype=np.float32).view(np.uint32))
-        elif r < 0.85:  # near a rounding or truncation edge: k / scale, k +- 2 ulp
-            x = np.float32(int(rng.integers(-40000, 40000)) / float(scale))
-            b = (int(np.array(x, dtype=np.float32).view(np.uint32))
-                 + int(rng.integers(-2, 3))) & 0xFFFF_FFFF
-        else:  # +-0, subnormals, uniform bit patterns
-            b = int(rng.choice([0, 0x8000_0000, 0x0000_0001, 0x807F_FFFF,
-                                int(rng.integers(0, 1 << 32))]))
-        if vn_float_in_domain(b, scale):
-            return b
+    """A float32 field: in range, saturating s16, |f * S| >= 2^31, edges, specials."""
+    r = rng.random()
+    if r < 0.6:  # in range after scaling: angles, rates, accelerations
+        x = np.float32(rng.uniform(-400.0, 400.0) if rng.random() < 0.5 else rng.normal(0, 3))
+        return int(np.array(x, dtype=np.float32).view(np.uint32))
+    if r < 0.75:  # saturating s16, inside int32 and beyond it (__fixsfsi's INT32_MIN)
+        x = np.float32(rng.choice([-1.0, 1.0]) * 10.0 ** rng.uniform(2.5, 12.0))
+        return int(np.array(x, dtype=np.float32).view(np.uint32))
+    if r < 0.85:  # near a rounding or truncation edge: k / scale, k +- 2 ulp
+        x = np.float32(int(rng.integers(-40000, 40000)) / float(scale))
+        return (int(np.array(x, dtype=np.float32).view(np.uint32))
+                + int(rng.integers(-2, 3))) & 0xFFFF_FFFF
+    # +-0, subnormals, +-2^31 / S, NaN, +-inf, a product overflowing to inf, any bit pattern
+    return int(rng.choice([0, 0x8000_0000, 0x0000_0001, 0x807F_FFFF, 0x7FC0_0000, 0xFFC0_0001,
+                           0x7F80_0000, 0xFF80_0000, 0x7F7F_FFFF,
+                           int(np.array(np.float32(2.0**31 / scale)).view(np.uint32)),
+                           int(rng.integers(0, 1 << 32)), int(rng.integers(0, 1 << 32))]))
 
 
 VN_SCALES = (100, 100, 100, 1000, 1000, 1000, 100, 100, 100)  # yaw pitch roll p q r ax ay az
@@ -464,9 +456,16 @@ def vn_packet(payload: bytes) -> bytes:
 
 def vn_chunks(rng: np.random.Generator, n: int) -> list[VnChunk]:
     """A byte stream of good packets, CRC and header corruption, false syncs and garbage,
-    cut into chunks of 1..41 bytes."""
+    cut into `n` chunks of 1..41 bytes."""
     stream = bytearray()
-    while len(stream) < n * 21:
+    out: list[VnChunk] = []
+    pos = 0
+    while len(out) < n:
+        if pos + VN_MAX_CHUNK <= len(stream):
+            k = int(rng.integers(1, VN_MAX_CHUNK + 1))
+            out.append(VnChunk(bytes(stream[pos:pos + k])))
+            pos += k
+            continue
         payload = b"".join(_vn_float_bits(rng, sc).to_bytes(4, "little") for sc in VN_SCALES)
         pkt = bytearray(vn_packet(payload))
         r = rng.random()
@@ -482,11 +481,6 @@ def vn_chunks(rng: np.random.Generator, n: int) -> list[VnChunk]:
             garbage = rng.integers(0, 256, int(rng.integers(1, 30))).astype(np.uint8).tobytes()
             stream += garbage if rng.random() < 0.7 else VN_HEADER + garbage
         stream += pkt
-    out, pos = [], 0
-    while len(out) < n and pos < len(stream):
-        k = int(rng.integers(1, VN_MAX_CHUNK + 1))
-        out.append(VnChunk(bytes(stream[pos:pos + k])))
-        pos += k
     return out
 
 
@@ -548,6 +542,21 @@ class Kernel:
     added_note: str = ""
 
 
+def ppm_kernel(channels: int | None = None) -> Kernel:
+    """The PPM kernel: the settings' channel count, or `channels` (calibration builds)."""
+    dec = flight_ppm_decoder(CostTable.load(), channels)
+    return Kernel(
+        "ppm", ("bench_ppm.c", "kl_ppm.c"), _ppm_encode, _ppm_model_for(channels),
+        partial(ppm_events, channels=dec.n_channels),
+        "PPM TIMER1_CAPT ISR + main-loop poll (ppm_decoder.PpmDecoder)",
+        defines=ppm_defines(channels),
+        added_cycles=(("ppm_isr", ISR_ENTRY_EXTRA_CYCLES),),
+        added_note=(f"ppm_isr: measured = simavr cycles of CALL + ISR (prologue, body, epilogue, "
+                    f"RETI) + {ISR_ENTRY_EXTRA_CYCLES} (response 4 + JMP 3 - CALL 4, datasheet); "
+                    "simavr's own interrupt entry (about 4 cycles short) is never used"),
+    )
+
+
 KERNELS: dict[str, Kernel] = {
     "pid": Kernel("pid", ("bench_pid.c", "kl_pid.c"), _pid_encode, _stateless(_pid_model),
                   pid_vectors, "fixed-point PID step (pid.pid_step)"),
@@ -557,15 +566,7 @@ KERNELS: dict[str, Kernel] = {
                      log_vectors, "log record formatter, text and binary (logger.FlightLogger)"),
     "vn100": Kernel("vn100", ("bench_vn100.c", "kl_vn100.c"), _vn_encode, _vn_model, vn_chunks,
                     "VN-100 binary receiver + CRC-16 + float->fixed (vn100_rx.Vn100BinaryReceiver)"),
-    "ppm": Kernel(
-        "ppm", ("bench_ppm.c", "kl_ppm.c"), _ppm_encode, _ppm_model, ppm_events,
-        "PPM TIMER1_CAPT ISR + main-loop poll (ppm_decoder.PpmDecoder)",
-        defines=ppm_defines(),
-        added_cycles=(("ppm_isr", ISR_ENTRY_EXTRA_CYCLES),),
-        added_note=(f"ppm_isr: measured = simavr cycles of CALL + ISR (prologue, body, epilogue, "
-                    f"RETI) + {ISR_ENTRY_EXTRA_CYCLES} (response 4 + JMP 3 - CALL 4, datasheet); "
-                    "simavr's own interrupt entry (about 4 cycles short) is never used"),
-    ),
+    "ppm": ppm_kernel(),
 }
 
 

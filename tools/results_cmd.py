@@ -40,7 +40,7 @@ from tools.cosim.outcome import (
     truth_array,
 )
 from tools.fly_cmd import flight_budget
-from tools.scenario import load_scenario
+from tools.scenario import ScenarioError, load_scenario
 
 ALL = ("a", "b", "c", "d", "e")
 
@@ -197,8 +197,7 @@ def result_e() -> dict[str, Any]:
 def register(subparsers: argparse._SubParsersAction) -> None:
     p = subparsers.add_parser("results", help="reproduce the chapter's results (a)-(e)",
                               description=__doc__.split("\n\n")[0])
-    p.add_argument("which", nargs="*", choices=ALL, default=[],
-                   help="which results (default all)")
+    p.add_argument("which", nargs="*", metavar="{a,b,c,d,e}", help="which results (default all)")
     p.add_argument("--plots", type=Path, default=None, help="write PNG figures into this folder")
     p.add_argument("--full-endurance", action="store_true",
                    help="(d): also fly the 10-minute battery_endurance scenario")
@@ -208,6 +207,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     which = args.which or list(ALL)
+    unknown = [w for w in which if w not in ALL]
+    if unknown:
+        raise ScenarioError(f"results: {unknown[0]!r} is not one of {', '.join(ALL)}")
     if args.plots is not None:
         args.plots.mkdir(parents=True, exist_ok=True)
     out: dict[str, Any] = {}

@@ -10,7 +10,8 @@ import pytest
 
 from firmware_model.cycles import CostTable
 from tests.conformance.avr_required import require_avr_tools
-from tools.avr_calibrate import PRIM_OPS, calibrate, main
+from tools.avr_calibrate import KERNEL_OPS, PRIM_OPS, calibrate, kernel_fits, main
+from tools.avr_conformance import CYCLE_TOLERANCE
 
 require_avr_tools()
 
@@ -41,7 +42,8 @@ def test_minimal_isr_matches_the_disassembly_count(measurements) -> None:
 
 def test_data_independent_ops_are_constant(measurements) -> None:
     # the multiply routines with MUL and the CRC inline asm have no data-dependent branches
-    for name in ("mul_u16_u16_u32", "mul_s32_s32_s32", "crc16_byte", "ring_put", "ring_get"):
+    for name in ("mul_u16_u16_u32", "mul_s32_s32_s32", "crc16_byte", "ring_put", "ring_get",
+                 "serial_write"):
         assert len(set(measurements[name].cycles)) == 1, name
     # the divisions do depend on the operands
     assert len(set(measurements["div_u32"].cycles)) > 1
@@ -54,7 +56,7 @@ def test_write_changes_only_measured_lines_of_a_copy(tmp_path: Path, avr_build_d
     copy.write_text(original, encoding="utf-8")
     rc = main(["--write", str(copy), "--vectors", "100", "--build-dir", str(avr_build_dir)])
     assert rc == 0
-    assert "wrote 15 measured ops" in capsys.readouterr().out
+    assert "wrote 16 measured ops" in capsys.readouterr().out
     new = copy.read_text("utf-8")
     old_lines, new_lines = original.splitlines(), new.splitlines()
     assert len(old_lines) == len(new_lines)
@@ -83,3 +85,42 @@ def test_write_refuses_a_bad_table(tmp_path: Path, avr_build_dir: Path) -> None:
     assert main(["--write", str(bad), "--vectors", "5", "--op", "crc16_byte",
                  "--build-dir", str(avr_build_dir)]) == 2
     assert bad.read_text() == before
+
+
+@pytest.fixture(scope="module")
+def fits(avr_build_dir: Path):
+    return {f.op.name: f for f in kernel_fits(avr_build_dir)}
+
+
+def test_packaged_table_is_the_current_calibration(fits) -> None:
+    # `python3 -m tools.avr_calibrate --kernels --write firmware_model/costs.toml` was run on
+    # the C kernels as they are: refitting gives the packaged figures exactly (same vectors)
+    table = CostTable.load()
+    assert {op.name for op in KERNEL_OPS} == set(fits)
+    stale = {n: (table.cycles(n), f.figure) for n, f in fits.items() if table.cycles(n) != f.figure}
+    assert not stale, f"rerun the calibration: (table, fit) {stale}"
+    for name, f in fits.items():
+        assert table.kind(name) == "measured"
+        assert f"fit {f.value:.2f}" in table.source(name), name
+
+
+def test_kernel_fits_are_within_tolerance(fits) -> None:
+    for f in fits.values():
+        assert f.max_rel_residual <= CYCLE_TOLERANCE, (f.op.name, f.max_rel_residual)
+        assert f.used > 0
+
+
+def test_kernels_write_appends_missing_ops(tmp_path: Path, avr_build_dir: Path,
+                                           capsys: pytest.CaptureFixture[str]) -> None:
+    # a table without the kernel-level ops gets them appended, the rest of the file kept
+    original = resources.files("firmware_model").joinpath("costs.toml").read_text("utf-8")
+    cut = original.index("\n[ops.pid_step]")
+    copy = tmp_path / "costs.toml"
+    copy.write_text(original[:cut] + "\n", encoding="utf-8")
+    rc = main(["--write", str(copy), "--vectors", "50", "--kernels",
+               "--build-dir", str(avr_build_dir)])
+    assert rc == 0
+    assert f"({len(KERNEL_OPS)} appended)" in capsys.readouterr().out
+    table = CostTable.load(copy)
+    assert {op.name for op in KERNEL_OPS} <= set(table.ops())
+    assert copy.read_text("utf-8").startswith(original[:cut].split("[ops.mul_s16_s16_s32]")[0])

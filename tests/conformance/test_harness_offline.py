@@ -8,15 +8,24 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from tools.avr_calibrate import CalibrationError, rewrite_cost_table
+from firmware_model.cycles import CostTable
+from firmware_model.vn100_rx import FIELD_NORMAL, float32_convert
+from tools.avr_calibrate import (
+    KERNEL_OPS,
+    CalibrationError,
+    _decode_counts,
+    append_ops,
+    probe_table,
+    rewrite_cost_table,
+)
 from tools.avr_conformance import (
     KERNELS,
     MixVector,
     VectorFileError,
     all_vectors,
     flight_vectors,
-    mix_in_domain,
-    vn_float_in_domain,
+    mix_vectors,
+    vn_chunks,
 )
 
 TABLE = """# comment kept
@@ -73,17 +82,35 @@ def test_absent_flight_file_gives_no_vectors(tmp_path: Path) -> None:
     assert flight_vectors(tmp_path / "none.jsonl") == {}
 
 
-def test_mixer_domain_bounds() -> None:
-    assert mix_in_domain(MixVector(3700, 0, 9000, 4000, 3000))
-    assert not mix_in_domain(MixVector(3700, 0, 9000, 9000, 1000))  # 2 S - vbat > 32768
-    assert not mix_in_domain(MixVector(1000, 0, 32767, 0, 0))
+def test_mixer_vectors_reach_beyond_int16_sums() -> None:
+    # no domain restriction any more: the int32_t mixer is compared on every int16_t input
+    vs = mix_vectors(np.random.default_rng(3), 3000)
+    big = [v for v in vs if abs(v.roll_mv) + abs(v.pitch_mv) + abs(v.yaw_mv) + v.vbat_mv > 32767]
+    assert len(big) > 100
+    assert any(not v.armed for v in vs)
 
 
-def test_vn_domain() -> None:
-    assert vn_float_in_domain(0x3F80_0000, 100)  # 1.0
-    assert not vn_float_in_domain(0x7FC0_0000, 100)  # NaN
-    assert not vn_float_in_domain(0x4F00_0000, 1)  # 2^31
-    assert vn_float_in_domain(0x4EFF_FFFF, 1)  # just below 2^31
+def test_vn_vectors_include_what_fixsfsi_saturates() -> None:
+    data = b"".join(c.data for c in vn_chunks(np.random.default_rng(4), 3000))
+    seen = set()
+    for i in range(len(data) - 3):
+        seen.add(float32_convert(int.from_bytes(data[i:i + 4], "little"), 100)[1])
+    assert len(seen) == 7 and FIELD_NORMAL in seen  # every cost class, NaN and inf included
+
+
+def test_probe_table_spells_out_the_counts() -> None:
+    names = [op.name for op in KERNEL_OPS if op.kernel == "ppm"]
+    probe = probe_table(names, CostTable.load())
+    charge = 3 * probe.cycles(names[0]) + probe.cycles(names[-1]) + 2 * probe.cycles("alu8")
+    counts, leak = _decode_counts(charge, len(names))
+    assert counts[0] == 3 and counts[-1] == 1 and sum(counts) == 4 and leak == 2
+
+
+def test_append_ops_adds_measured_tables() -> None:
+    out = append_ops(TABLE, {"c": (12, "fitted")})
+    assert out.startswith(TABLE)
+    assert out.endswith('\n[ops.c]\ncycles = 12\nsource = "fitted"\nkind = "measured"\n')
+    assert rewrite_cost_table(out, {"c": (13, "refit")}).count("cycles = 13") == 1
 
 
 @pytest.mark.parametrize("name", sorted(KERNELS))

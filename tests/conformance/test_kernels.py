@@ -34,10 +34,8 @@ from tools.avr_conformance import (
     VnChunk,
     all_vectors,
     describe,
-    mix_in_domain,
     profile_totals,
     run_conformance,
-    vn_float_in_domain,
     vn_packet,
 )
 
@@ -47,36 +45,6 @@ pytestmark = pytest.mark.avr
 
 ROWS = ("pid", "mixer", "mixer_disarmed", "log_text", "log_bin", "vn100_rx", "ppm_isr",
         "ppm_poll")
-
-# Why each row's cycle charge is off today (measured with this suite; see the report from
-# `python3 -m tools.avr_conformance`). The lead fixes the model's accounting; these then XPASS
-# and strict=True makes that visible.
-CYCLE_XFAIL = {
-    "pid": "PID_STEP_OPS charges 411; kl_pid_step measures 729..814: it misses the 18 call-saved "
-           "register push/pop (72) and stack frame (~20), the i_acc >> 20 that avr-gcc -Os "
-           "emits as a 20-iteration loop (~139, charged as 4 shift32_bit = 16), and the "
-           "pointer loads/stores and 32-bit moves around the three multiplies",
-    "mixer": "MIX_OPS charges 312; kl_mix measures 582..601: 4 x __mulhisi3 at ~45 each "
-             "(charged 36), push/pop of call-saved registers (60), the per-motor loop and "
-             "clamps (ALU ~190 vs 36 charged)",
-    "mixer_disarmed": "Mixer charges the armed total (312) when disarmed; the disarmed path "
-                      "measures 130",
-    "log_text": "FlightLogger text charges 12834..27532; measured 14570..30103 (up to 12 % over "
-                "for short records): Serial.write measures more than call_ret + ring_put + "
-                "cmp16 + branch per byte, plus per-field call/push/pop overhead",
-    "log_bin": "FlightLogger binary charges 2292; measured 2802 for every record: per byte the "
-               "Serial.write call and the CRC step cost ~12 cycles more than charged",
-    "vn100_rx": "Vn100BinaryReceiver charges ~28 per hunted byte and ~56 per packet byte; "
-                "measured ~60 and ~124 (Serial.read loop, the per-byte call into the receiver, "
-                "16-bit counters, state loads/stores); a resync (memmove of the held bytes, "
-                "re-examining them) measures 599..24661 against 240..5504 charged",
-    "ppm_isr": "PpmDecoder charges 107 per edge and 166 per sync gap; measured per path: first "
-               "77, unsynced 91, store 115, reject ~101, sync without a frame 97..101, sync "
-               "that accepts a frame 239 (the 7-word copy loop)",
-    "ppm_poll": "poll charges 42 idle / 82 new frame; measured idle 66, idle while lost 47, "
-                "loss 74, new frame 198 (the cli/sei 7-channel copy loop)",
-}
-
 
 @pytest.fixture(scope="module")
 def reports(avr_build_dir: Path) -> dict[str, KernelReport]:
@@ -103,8 +71,8 @@ def test_every_kernel_has_thousands_of_vectors(reports: dict[str, KernelReport])
         "logger": reports["log_text"].vectors + reports["log_bin"].vectors,
     }
     assert all(n >= DEFAULT_VECTORS for n in per_kernel.values()), per_kernel
-    # the byte stream is cut into at most DEFAULT_VECTORS chunks; most of them carry packets
-    assert reports["vn100_rx"].vectors >= DEFAULT_VECTORS * 0.95
+    # the byte stream is cut into DEFAULT_VECTORS chunks
+    assert reports["vn100_rx"].vectors >= DEFAULT_VECTORS
     assert {"packet", "resync", "bytes"} <= set(reports["vn100_rx"].paths)
     # the generated edge cases actually reach the paths they are meant to
     assert {"first", "store", "reject", "sync_accept", "sync_reject", "unsynced"} <= set(
@@ -112,9 +80,7 @@ def test_every_kernel_has_thousands_of_vectors(reports: dict[str, KernelReport])
     assert {"new_frame", "idle", "loss", "idle_lost"} <= set(reports["ppm_poll"].paths)
 
 
-@pytest.mark.parametrize(
-    "row", [pytest.param(r, marks=pytest.mark.xfail(strict=True, reason=CYCLE_XFAIL[r]))
-            if r in CYCLE_XFAIL else r for r in ROWS])
+@pytest.mark.parametrize("row", ROWS)
 def test_model_cycles_within_10_percent(reports: dict[str, KernelReport], row: str) -> None:
     r = reports[row]
     assert r.max_rel_diff <= CYCLE_TOLERANCE, describe(r)
@@ -151,12 +117,7 @@ def pid_vector(draw: st.DrawFn) -> PidVector:
                      draw(_s16))
 
 
-@st.composite
-def mix_vector(draw: st.DrawFn) -> MixVector:
-    v = MixVector(draw(st.integers(1000, 5000)), draw(st.integers(-32768, 32767)),
-                  draw(st.integers(-6000, 6000)), draw(st.integers(-6000, 6000)),
-                  draw(st.integers(-6000, 6000)), draw(st.booleans()))
-    return v if mix_in_domain(v) else MixVector(v.vbat_mv, v.throttle_mv, 0, 0, 0, v.armed)
+mix_vector = st.builds(MixVector, st.integers(1000, 5000), _s16, _s16, _s16, _s16, st.booleans())
 
 
 ppm_event = st.one_of(
@@ -173,7 +134,7 @@ def test_pid_bit_exact_hypothesis(avr_build_dir: Path, vectors: list[PidVector])
 
 
 @HYP
-@given(st.lists(mix_vector(), min_size=1, max_size=150))
+@given(st.lists(mix_vector, min_size=1, max_size=150))
 def test_mixer_bit_exact_hypothesis(avr_build_dir: Path, vectors: list[MixVector]) -> None:
     rs = run_conformance(KERNELS["mixer"], vectors, avr_build_dir)
     assert all(r.bit_exact for r in rs), "\n".join(describe(r) for r in rs)
@@ -187,46 +148,50 @@ def test_ppm_bit_exact_hypothesis(avr_build_dir: Path, events: list[PpmEvent]) -
     assert all(r.bit_exact for r in rs), "\n".join(describe(r) for r in rs)
 
 
-# ---- found discrepancies, kept as strict xfails for the lead ----
+# ---- the two output discrepancies of issue 6, fixed: kept as regression tests ----
 
-@pytest.mark.xfail(strict=True, reason=(
-    "mixer.mix computes the motor sums in unbounded Python ints while its cost (MIX_OPS add16) "
-    "and kl_mixer.c use int16_t: with |roll|+|pitch|+|yaw| = 25451 mV the throttle reduction "
-    "drives t + diff below -32768 and the C sum wraps (motors 3 and 4). Exact only while "
-    "S + vbat <= 32767 and 2 S - vbat <= 32768 (tools.avr_conformance.mix_in_domain)"))
 def test_mixer_outside_int16_domain(avr_build_dir: Path) -> None:
-    v = MixVector(vbat_mv=1707, throttle_mv=-807, roll_mv=8806, pitch_mv=8916, yaw_mv=-7729)
-    assert not mix_in_domain(v)
-    rs = run_conformance(KERNELS["mixer"], [v], avr_build_dir)
+    # |roll| + |pitch| + |yaw| = 25451 mV: an int16_t mixer wrapped motors 3 and 4 here; the
+    # int32_t sums of kl_mixer.c and mixer.mix agree, and the largest motor stays at full scale
+    vectors = [MixVector(vbat_mv=1707, throttle_mv=-807, roll_mv=8806, pitch_mv=8916,
+                         yaw_mv=-7729),
+               MixVector(1000, 32767, 32767, 32767, 32767), MixVector(1000, -32768, -32768,
+                                                                      -32768, -32768)]
+    rs = run_conformance(KERNELS["mixer"], vectors, avr_build_dir)
     assert rs[0].bit_exact, describe(rs[0])
+    assert rs[0].cycles_within_tolerance, describe(rs[0])
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "vn100_rx documents NaN -> 0 and +inf / +overflow -> +32767 for sat16((int32_t)(f * S)); "
-    "avr-libc's __fixsfsi returns INT32_MIN (0x80000000) for NaN, +-inf and every "
-    "|f * S| >= 2^31, so the C gives -32768 for all three. In-range floats are bit-exact "
-    "(the float32 rounding of f * S matches avr-libc __mulsf3 on every vector)"))
 def test_vn100_out_of_int32_range(avr_build_dir: Path) -> None:
+    # avr-libc's __fixsfsi: INT32_MIN for NaN, +-inf and |f * S| >= 2^31, so -32768 after sat16
     import struct
 
-    bits = [0x7F80_0000, 0x7FC0_0000, 0x7149_F2CA, 0, 0, 0, 0, 0, 0]  # +inf, NaN, 1e30
-    assert not any(vn_float_in_domain(b, sc) for b, sc in zip(bits[:3], VN_SCALES, strict=False))
+    bits = [0x7F80_0000, 0x7FC0_0000, 0x7149_F2CA, 0xFF80_0000, 0x4E80_0000, 0x7F7F_FFFF,
+            0, 0x0000_0001, 0x3F80_0000]  # +inf, NaN, 1e30, -inf, 2^30, FLT_MAX, 0, subnormal, 1
     pkt = vn_packet(struct.pack("<9I", *bits))
     rs = run_conformance(KERNELS["vn100"], [VnChunk(pkt[:41]), VnChunk(pkt[41:])],
                          avr_build_dir)
     assert all(r.bit_exact for r in rs), "\n".join(describe(r) for r in rs)
+    assert all(r.cycles_within_tolerance for r in rs), "\n".join(describe(r) for r in rs)
+    from firmware_model.vn100_rx import float32_bits_to_fixed
+
+    assert [float32_bits_to_fixed(b, sc) for b, sc in zip(bits, VN_SCALES, strict=True)] == [
+        -32768, -32768, -32768, -32768, -32768, -32768, 0, 0, 100]
 
 
 @st.composite
 def vn_stream(draw: st.DrawFn) -> list[VnChunk]:
-    """Packets with in-domain floats (or arbitrary garbage), cut into 1..41-byte chunks."""
+    """Packets of any float32 bit patterns (or arbitrary garbage), cut into 1..41-byte chunks."""
     import struct
 
     data = bytearray()
     for _ in range(draw(st.integers(1, 6))):
         if draw(st.booleans()):
-            vals = [draw(st.floats(-3e5, 3e5, width=32)) for _ in range(9)]
-            pkt = bytearray(vn_packet(struct.pack("<9f", *vals)))
+            vals = [draw(st.one_of(st.floats(-3e5, 3e5, width=32), st.integers(0, 0xFFFF_FFFF)))
+                    for _ in range(9)]
+            pkt = bytearray(vn_packet(b"".join(
+                struct.pack("<I", v) if isinstance(v, int) else struct.pack("<f", v)
+                for v in vals)))
             if draw(st.integers(0, 4)) == 0:
                 pkt[draw(st.integers(1, len(pkt) - 1))] ^= draw(st.integers(1, 255))
             data += pkt

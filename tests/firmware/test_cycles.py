@@ -14,8 +14,14 @@ from firmware_model.cycles import (
     ns_to_cycles,
 )
 from firmware_model.errors import CostTableError
-from firmware_model.mixer import MIX_OPS, Mixer, MixerConfig
-from firmware_model.pid import PID_STEP_OPS, PidAxis, PidLimits, gains_from_decimal
+from firmware_model.mixer import MIX_DISARMED_OPS, MIX_OPS, Mixer, MixerConfig
+from firmware_model.pid import (
+    PID_STEP_OPS,
+    PID_STEP_WRAP_OPS,
+    PidAxis,
+    PidLimits,
+    gains_from_decimal,
+)
 
 
 def test_packaged_table_complete():
@@ -27,14 +33,26 @@ def test_packaged_table_complete():
         assert t.kind(op) in COST_KINDS
 
 
+# The primitives tools/avr_calibrate.py measures on simavr (bench_prim.c), with the
+# WIRE_FORMATS §4 BENCH net figure each one started from.
+BENCH_FIGURES = {"mul_s16_s16_s32": 36, "mul_u16_u16_u32": 22, "mul_s32_s32_s32": 69,
+                 "div_u16": 200, "div_u32": 600, "div_s32": 646, "float_to_s32": 104,
+                 "s32_to_float": 56, "float_mul": 120, "float_add": 110, "isr_entry_exit": 30}
+
+
 def test_contract_figures():
     t = CostTable.load()
-    expect = {"ld_st_byte": 2, "alu8": 1, "add16": 2, "add32": 4, "cmp16": 2, "cmp32": 4,
-              "shift16_bit": 2, "shift32_bit": 4, "branch": 2, "call_ret": 8, "mul8": 2,
-              "mul_s16_s16_s32": 36, "mul_u16_u16_u32": 22, "mul_s32_s32_s32": 69,
-              "div_u16": 200, "div_u32": 600, "div_s32": 646, "float_to_s32": 104,
-              "s32_to_float": 56, "float_mul": 120, "float_add": 110, "isr_entry_exit": 30}
-    assert {k: t.cycles(k) for k in expect} == expect
+    manual = {"ld_st_byte": 2, "alu8": 1, "add16": 2, "add32": 4, "cmp16": 2, "cmp32": 4,
+              "shift16_bit": 2, "shift32_bit": 4, "branch": 2, "call_ret": 8, "mul8": 2}
+    assert {k: t.cycles(k) for k in manual} == manual
+    assert all(t.kind(k) == "manual" for k in manual)
+    for op, bench in BENCH_FIGURES.items():
+        # calibrated on simavr: the figure says where it came from, and a library routine
+        # cannot land far from the BENCH figure of the same routine (min/max in the source)
+        assert t.kind(op) == "measured", op
+        assert "tools/avr/bench_prim.c" in t.source(op), op
+        assert 0.6 * bench <= t.cycles(op) <= 1.4 * bench, (op, t.cycles(op))
+    assert t.cycles("isr_entry_exit") == 30  # the disassembly count (WIRE_FORMATS §4)
     # the ISR estimates must include at least the bare entry/exit
     for op in ("uart_rx_isr", "uart_udre_isr", "icp1_isr"):
         assert t.cycles(op) > t.cycles("isr_entry_exit")
@@ -86,7 +104,8 @@ def test_meter_charges_tasks_separately():
     m.task = "pid"
     m.charge("mul_s16_s16_s32")
     m.charge_cycles(10)
-    assert m.by_task == {"imu": 3 * m.costs.cycles("uart_rx_isr"), "pid": 36 + 10}
+    assert m.by_task == {"imu": 3 * m.costs.cycles("uart_rx_isr"),
+                         "pid": m.costs.cycles("mul_s16_s16_s32") + 10}
     assert m.total == sum(m.by_task.values())
     m.reset()
     assert m.total == 0 and m.by_task == {}
@@ -95,7 +114,7 @@ def test_meter_charges_tasks_separately():
 
 
 def test_cached_kernel_totals_equal_per_op_sums():
-    for ops in (PID_STEP_OPS, MIX_OPS):
+    for ops in (PID_STEP_OPS, PID_STEP_WRAP_OPS, MIX_OPS, MIX_DISARMED_OPS):
         per_op = CycleMeter()
         for op, n in ops.items():
             per_op.charge(op, n)
@@ -110,6 +129,27 @@ def test_cached_kernel_totals_equal_per_op_sums():
         for op, n in ops.items():
             ref.charge(op, n)
     assert m.total == ref.total
+    # the path taken is what is charged: yaw's wrapped error, a disarmed mixer
+    m.reset()
+    yaw = PidAxis(gains_from_decimal("4.00", "0.75", "0.10", loop_hz=200),
+                  PidLimits(500, 2000, wrap_angle=True), m)
+    yaw.step(17000, -17000, 0)
+    assert m.total == m.costs.total(PID_STEP_WRAP_OPS) == yaw.step_cycles
+    m.reset()
+    mixer(1000, 10, 0, 0, armed=False)
+    assert m.total == m.costs.total(MIX_DISARMED_OPS) < mixer.mix_cycles
+
+
+def test_kernel_ops_are_measured_with_their_provenance():
+    t = CostTable.load()
+    kernel_ops = [op for op in t.ops() if op.split("_")[0] in ("pid", "mix", "log", "vn", "ppm")]
+    assert len(kernel_ops) >= 40
+    for op in kernel_ops:
+        src = t.source(op)
+        assert t.kind(op) == "measured", op
+        assert "tools/avr/bench_" in src and "avr-gcc 5.4.0" in src and "simavr 1.6" in src, op
+        assert "least squares" in src and "conformance vectors" in src, op
+        assert "python3 -m tools.avr_calibrate --kernels --write" in src, op
 
 
 def test_time_conversion():

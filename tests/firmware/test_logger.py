@@ -52,3 +52,20 @@ def test_decimation():
     lg = FlightLogger("default", "bin", 4, default_costs())
     assert [lg.due() for _ in range(9)] == [True, False, False, False, True, False, False, False,
                                             True]
+
+
+def test_text_cycles_count_digits_and_signs():
+    c = default_costs().cycles
+    lg = FlightLogger("default", "text", 1, default_costs())
+    lg.seq = 12345  # 5 digits
+    vals = [0] * (len(DEFAULT_LAYOUT) - 1)
+    vals[0] = 4_000_000_000  # t_ms, u32: 10 digits
+    vals[1] = -250  # roll, s16: a sign and 3 digits
+    record, cycles = lg.format(vals)
+    n16 = 5 + 3 + (len(vals) - 2)  # every other field is a single 0
+    assert record.startswith(b"12345,4000000000,-250,0,")
+    assert cycles == (c("log_text_record") + n16 * c("log_text_digit16")
+                      + 10 * c("log_text_digit32") + c("log_text_minus"))
+    _, bin_cycles = FlightLogger("default", "bin", 1, default_costs()).format(vals)
+    assert bin_cycles == c("log_bin_record")
+    assert lg.write_cycles == c("serial_write")

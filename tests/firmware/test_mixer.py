@@ -50,3 +50,34 @@ def test_disarmed_and_scale():
     assert mv_to_compare(3700, k) == 255
     assert mv_to_compare(0, k) == 0
     assert mv_to_compare(1850, k) == 127  # half of 256 counts, minus one
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.integers(1000, 5000), st.integers(-32768, 32767), st.integers(-32768, 32767),
+       st.integers(-32768, 32767), st.integers(-32768, 32767))
+def test_int16_extremes_never_wrap(vbat, thr, r, p, y):
+    # the C sums are int32_t (kl_mixer.c): the motor with the largest differential is never
+    # turned off by a wrap, every motor stays in 0..vbat, and the top reduction is exact
+    cfg = MixerConfig(vbat)
+    out = mix(cfg, thr, r, p, y)
+    diff = [-r + p + y, r + p - y, r - p + y, -r - p - y]
+    assert all(0 <= m <= vbat for m in out.motor_mv)
+    t = min(max(thr, 0), vbat)
+    expect_t = t - max(0, t + max(diff) - vbat)
+    assert out.throttle_mv == expect_t
+    assert out.motor_mv == tuple(min(max(expect_t + d, 0), vbat) for d in diff)
+    big = diff.index(max(diff))
+    if max(diff) > 0 and expect_t + max(diff) > 0:
+        assert out.motor_mv[big] == min(expect_t + max(diff), vbat)
+
+
+def test_mixer_charges_the_path_it_takes():
+    from firmware_model.cycles import CycleMeter
+    from firmware_model.mixer import Mixer
+
+    m = CycleMeter()
+    mixer = Mixer(CFG, m)
+    mixer(1800, 0, 0, 0, armed=True)
+    assert m.total == m.costs.cycles("mix")
+    mixer(1800, 0, 0, 0, armed=False)
+    assert m.total == m.costs.cycles("mix") + m.costs.cycles("mix_disarmed")

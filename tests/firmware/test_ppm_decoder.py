@@ -110,3 +110,43 @@ def test_loss_declared_after_the_timeout():
     assert not dec.lost  # exactly the timeout: not yet
     dec.poll(60_000 + 100_001)
     assert dec.lost and dec.losses == 1
+
+
+def test_cycles_per_path():
+    c = default_costs().cycles
+    dec = PpmDecoder(f_cpu_hz=F, timer1_prescaler=8, channels=7, costs=default_costs())
+    t = 0
+    assert dec.capture(t) == c("ppm_isr_first")
+    t += 1500
+    assert dec.capture(t) == c("ppm_isr_unsynced")
+    t += 5000
+    assert dec.capture(t & 0xFFFF) == c("ppm_isr_sync_unsynced")
+    for _ in range(7):
+        t += 1500
+        assert dec.capture(t & 0xFFFF) == c("ppm_isr_store")
+    t += 5000
+    assert dec.capture(t & 0xFFFF) == c("ppm_isr_sync_accept") + 7 * c("ppm_isr_copy_channel")
+    assert dec.poll(0) == c("ppm_poll_new_frame") + 7 * c("ppm_poll_copy_channel")
+    assert dec.poll(10) == c("ppm_poll_idle")
+    t += 100  # too short a pulse: the frame in progress is dropped
+    assert dec.capture(t & 0xFFFF) == c("ppm_isr_reject")
+    t += 5000
+    assert dec.capture(t & 0xFFFF) == c("ppm_isr_sync_unsynced")
+    t += 1500
+    dec.capture(t & 0xFFFF)
+    t += 5000
+    assert dec.capture(t & 0xFFFF) == c("ppm_isr_sync_reject")  # one pulse, not seven
+    assert dec.poll(200_000) == c("ppm_poll_loss") and dec.lost
+    assert dec.poll(200_001) == c("ppm_poll_idle_lost")
+
+
+def test_channel_count_scales_the_frame_copies():
+    c = default_costs().cycles
+    d5 = PpmDecoder(f_cpu_hz=F, timer1_prescaler=8, channels=5, costs=default_costs())
+    d9 = PpmDecoder(f_cpu_hz=F, timer1_prescaler=8, channels=9, costs=default_costs())
+    assert d9.isr_sync_accept_cycles - d5.isr_sync_accept_cycles == 4 * c("ppm_isr_copy_channel")
+    assert d9.poll_new_frame_cycles - d5.poll_new_frame_cycles == 4 * c("ppm_poll_copy_channel")
+    # 16 MHz with /8: ticks are half microseconds, one right shift per channel more
+    d16 = PpmDecoder(f_cpu_hz=16_000_000, timer1_prescaler=8, channels=7, costs=default_costs())
+    assert d16.poll_new_frame_cycles == (c("ppm_poll_new_frame")
+                                         + 7 * (c("ppm_poll_copy_channel") + c("shift16_bit")))

@@ -15,32 +15,45 @@ f32 = st.floats(width=32, allow_nan=False, allow_infinity=False, min_value=-300,
 
 
 def c_rule(value: float, scale: int) -> int:
-    """Oracle: numpy float32 multiply, then truncation toward zero, then saturation to s16."""
-    with np.errstate(over="ignore"):
+    """Oracle: numpy float32 multiply, then avr-libc __fixsfsi (truncation toward zero;
+    INT32_MIN for NaN, +-inf and |x| >= 2^31), then saturation to s16."""
+    with np.errstate(over="ignore", invalid="ignore"):
         prod = np.float32(value) * np.float32(scale)
-    if np.isinf(prod):
-        return 32767 if prod > 0 else -32768
+    if not np.isfinite(prod) or abs(float(prod)) >= 2.0**31:
+        return -32768
     t = int(np.trunc(np.float64(prod)))
     return max(-32768, min(32767, t))
 
 
+def _bits(x: float) -> int:
+    return struct.unpack("<I", struct.pack("<f", x))[0]
+
+
 @settings(max_examples=400, deadline=None)
-@given(st.floats(width=32, allow_nan=False, allow_infinity=True), st.sampled_from([100, 1000]))
-def test_float_to_fixed_matches_c_cast(value, scale):
-    bits = struct.unpack("<I", struct.pack("<f", value))[0]
-    if np.isinf(value):
-        expect = 32767 if value > 0 else -32768
-    else:
-        expect = c_rule(value, scale)
-    assert float32_bits_to_fixed(bits, scale) == expect
+@given(st.floats(width=32, allow_nan=True, allow_infinity=True), st.sampled_from([100, 1000]))
+def test_float_to_fixed_matches_avr_libc(value, scale):
+    assert float32_bits_to_fixed(_bits(value), scale) == c_rule(value, scale)
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.integers(0, 0xFFFF_FFFF), st.sampled_from([100, 1000]))
+def test_float_to_fixed_any_bit_pattern(bits, scale):
+    # every NaN payload, subnormal and sign: the same rule as the float oracle
+    value = float(np.array(bits, dtype=np.uint32).view(np.float32))
+    assert float32_bits_to_fixed(bits, scale) == c_rule(value, scale)
 
 
 def test_float_to_fixed_edge_cases():
-    nan = struct.unpack("<I", struct.pack("<f", float("nan")))[0]
-    assert float32_bits_to_fixed(nan, 100) == 0
-    # 0.29 * 100 in float32 rounds to 28.999998..., the C cast gives 28
-    bits = struct.unpack("<I", struct.pack("<f", 0.29))[0]
-    assert float32_bits_to_fixed(bits, 100) == c_rule(0.29, 100)
+    # avr-libc __fixsfsi gives INT32_MIN, so sat16 gives -32768, for all of these
+    for bits in (0x7FC0_0000, 0xFFC0_0001, 0x7F80_0000, 0xFF80_0000, _bits(1e30), _bits(-1e30),
+                 _bits(2.0**31 / 100)):
+        assert float32_bits_to_fixed(bits, 100) == -32768, hex(bits)
+    # just below 2^31 after scaling: an in-range int32, saturated high
+    assert float32_bits_to_fixed(_bits(2.0**31 / 100 * (1 - 2**-23)), 100) == 32767
+    assert float32_bits_to_fixed(_bits(-327.68), 100) == -32768
+    assert float32_bits_to_fixed(_bits(-0.0), 1000) == 0
+    # float32(0.53) * 100.0f rounds to 52.999996..., the C cast truncates it to 52
+    assert float32_bits_to_fixed(_bits(0.53), 100) == 52 == c_rule(0.53, 100)
 
 
 def sample(ypr, rate, acc):
@@ -91,12 +104,59 @@ def test_truncated_packet_followed_by_good_one():
     assert len(samples) == 2 and rx.crc_failures == 1
 
 
-def test_cycles_charge_crc_per_byte():
-    costs = default_costs()
-    rx = Vn100BinaryReceiver(0x01, 0x0128, costs)
-    cycles, _, _ = rx.feed(sample((1.0, 1.0, 1.0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0)))
-    assert cycles >= 41 * costs.cycles("crc16_byte") + 9 * (costs.cycles("float_mul")
-                                                           + costs.cycles("float_to_s32"))
+def test_cycles_of_a_clean_packet_follow_the_c_path():
+    c = default_costs().cycles
+    rx = Vn100BinaryReceiver(0x01, 0x0128, default_costs())
+    cycles, samples, _ = rx.feed(b"\x00\x01" + sample((0.0, 0.0, 0.0), (0.0, 0.0, 0.0),
+                                                       (0.0, 0.0, 0.0)))
+    assert len(samples) == 1
+    held = c("vn_held_byte")
+    assert cycles == (c("vn_task") + 2 * c("vn_hunt_byte") + held + c("vn_exam_sync")
+                      + 3 * (held + c("vn_exam_header")) + 38 * (held + c("vn_exam_crc"))
+                      + 9 * c("vn_field_zero"))
+
+
+def test_resync_charges_the_held_backlog():
+    # a header mismatch on the third byte: the C drops the sync byte, memmoves the held bytes
+    # and re-examines them (the mismatching 0x00 is dropped as a non-sync byte)
+    c = default_costs().cycles
+    rx = Vn100BinaryReceiver(0x01, 0x0128, default_costs())
+    cycles, _, _ = rx.feed(b"\xfa\x01\x00")
+    held = c("vn_held_byte")
+    assert rx.header_failures == 1 and rx.bytes_skipped == 3 and not rx.in_packet
+    assert cycles == (c("vn_task") + held + c("vn_exam_sync") + held + c("vn_exam_header")
+                      + held + c("vn_drop_header") + 2 * c("vn_move_byte")
+                      + c("vn_drop") + c("vn_move_byte") + c("vn_drop"))
+
+
+@settings(max_examples=80, deadline=None)
+@given(st.lists(st.tuples(vec, vec, vec, st.binary(max_size=50), st.integers(0, 60)),
+                min_size=1, max_size=5),
+       st.lists(st.integers(1, 45), min_size=1, max_size=40))
+def test_cycles_do_not_depend_on_how_the_stream_is_cut(items, cuts):
+    # the C holds its state between task runs: only the per-run overhead depends on the cuts
+    stream = b""
+    for ypr, rate, acc, garbage, corrupt in items:
+        pkt = bytearray(sample(ypr, rate, acc))
+        if corrupt < len(pkt):
+            pkt[corrupt] ^= 0x5A
+        stream += garbage + bytes(pkt)
+    whole = Vn100BinaryReceiver(0x01, 0x0128, default_costs())
+    c_whole, s_whole, _ = whole.feed(stream)
+    parts = Vn100BinaryReceiver(0x01, 0x0128, default_costs())
+    c_parts, s_parts, pos, runs = 0, [], 0, 0
+    for k in cuts * (len(stream) // sum(cuts) + 1):
+        if pos >= len(stream):
+            break
+        cyc, got, _ = parts.feed(stream[pos:pos + k])
+        c_parts += cyc
+        s_parts += got
+        pos += k
+        runs += 1
+    assert s_parts == s_whole
+    assert c_parts - c_whole == (runs - 1) * default_costs().cycles("vn_task")
+    assert (parts.good, parts.crc_failures, parts.header_failures, parts.bytes_skipped) == (
+        whole.good, whole.crc_failures, whole.header_failures, whole.bytes_skipped)
 
 
 def test_vnymr_ascii_parsed_in_integers():

@@ -1,7 +1,7 @@
 /*
  * Bench for kl_mix (kl_mixer.c). Input: u16 N, then N vectors of
  *   vbat_mv s16, k_q16 s16, throttle_mv s16, roll_mv s16, pitch_mv s16, yaw_mv s16, armed u8
- * Output per vector: motor_mv[4] s16, compare[4] u8, throttle_mv s16, saturated u8.
+ * Output per vector: motor_mv[4] s16, compare[4] u8, throttle_mv s32, saturated u8.
  * Record 0 is an empty bracket.
  */
 #include "kaylion_bench.h"
@@ -33,7 +33,7 @@ int main(void)
             bench_out_u16((uint16_t)out.motor_mv[i]);
         for (uint8_t i = 0; i < 4; i++)
             bench_out_u8(out.compare[i]);
-        bench_out_u16((uint16_t)out.throttle_mv);
+        bench_out_u32((uint32_t)out.throttle_mv);
         bench_out_u8(out.saturated);
         BENCH_END_RECORD();
     }

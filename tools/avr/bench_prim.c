@@ -29,6 +29,7 @@
 #define KL_OP_RING_GET 13
 #define KL_OP_DIGIT 14
 #define KL_OP_ISR 15
+#define KL_OP_SERIAL_WRITE 16
 
 #define IN_REG(x) __asm__ __volatile__("" : "+r"(x))
 
@@ -54,6 +55,22 @@ static inline __attribute__((always_inline)) int16_t ring_get(void)
     uint8_t c = ring_buf[t];
     ring_tail = (t + 1) & 63;
     return c;
+}
+#endif
+
+#if KL_OP == KL_OP_SERIAL_WRITE
+/* Serial.write as the logger calls it (tools/avr/bench_logger.c): an out-of-line function,
+ * one byte into a 256-byte TX ring with volatile uint8_t head/tail, not-full path. */
+static uint8_t tx_buf[256];
+static volatile uint8_t tx_head, tx_tail;
+__attribute__((noinline)) uint8_t serial_write(uint8_t c)
+{
+    uint8_t i = tx_head + 1;
+    if (i == tx_tail)
+        return 0;
+    tx_buf[tx_head] = c;
+    tx_head = i;
+    return 1;
 }
 #endif
 
@@ -200,6 +217,18 @@ int main(void)
         BENCH_STOP_EXACT();
         cli(); /* RETI set I; no source is enabled */
         bench_out_u8(isr_counter);
+#elif KL_OP == KL_OP_SERIAL_WRITE
+        uint8_t c = bench_in_u8();
+        IN_REG(c);
+        tx_head = 0;
+        tx_tail = 0;
+        __asm__ __volatile__("" ::: "memory");
+        BENCH_START_EXACT();
+        uint8_t ok = serial_write(c);
+        IN_REG(ok);
+        BENCH_STOP_EXACT();
+        bench_out_u8(ok);
+        bench_out_u8(tx_buf[0]);
 #else
 #error "KL_OP must name an op (see the KL_OP_* list)"
 #endif

@@ -42,7 +42,7 @@ typedef struct {
 typedef struct {
     int16_t motor_mv[4];
     uint8_t compare[4];
-    int16_t throttle_mv;
+    int32_t throttle_mv; /* after "reduce throttle first": down to vbat_mv - 3 * 32768 */
     uint8_t saturated;
 } kl_mix_out_t;
 
@@ -50,7 +50,9 @@ void kl_mix(const kl_mix_cfg_t *cfg, int16_t throttle_mv, int16_t roll_mv, int16
             int16_t yaw_mv, uint8_t armed, kl_mix_out_t *out);
 
 /* ---- PPM decoder (firmware_model/ppm_decoder.py PpmDecoder), 8 MHz, Timer1 /8: 1 tick = 1 us ---- */
+#ifndef KL_PPM_CHANNELS /* the harness builds other counts to fit the per-channel copy */
 #define KL_PPM_CHANNELS 7
+#endif
 typedef struct {
     uint8_t have_last, synced, index;
     uint16_t last_icr;

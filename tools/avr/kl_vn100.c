@@ -6,7 +6,9 @@
  * CRC failure the search resumes one byte after the failed sync byte: the held bytes are
  * shifted down by one and examined again (STYLE.md "Codecs").
  * Float fields -> fixed: sat16((int32_t)(f * S)), S = 100.0f (deg -> cdeg, m/s^2 -> cm/s^2)
- * or 1000.0f (rad/s -> mrad/s), avr-libc soft float.
+ * or 1000.0f (rad/s -> mrad/s), avr-libc soft float. Out of range the cast is undefined C;
+ * avr-libc's __fixsfsi returns INT32_MIN for NaN, +-inf and |f * S| >= 2^31, so those fields
+ * read -32768, and the model (firmware_model/vn100_rx.py float32_convert) does the same.
  */
 #include <string.h>
 #include <util/crc16.h>
