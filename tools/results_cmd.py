@@ -3,8 +3,9 @@
     kaylion results [a b c d e] [--plots DIR] [--json] [--full-endurance]
 
 (a) Fig. 11.8: with the Table 11.6 gains the vehicle is stable and a disturbance settles within
-    5 s: the `disturbance` scenario's moment kick, time until angles are within 0.5 deg and rates
-    within 0.02 rad/s for good.
+    5 s: the `disturbance` scenario's moment kick (8 deg of tilt), time until angles are within
+    1 deg and rates within 0.1 rad/s for good (the hover itself wanders by a few tenths of a
+    degree: the 8-bit PWM and the sensor noise).
 (b) Fig. 11.10: the `elevator_chirp` scenario; the pitch angle and pitch rate response to the
     pitch setpoint the elevator stick commands, estimated from the flight (scipy.signal Welch
     cross-spectra), with the frequency where pitch falls 3 dB below its low-frequency gain.
@@ -61,7 +62,8 @@ def result_a(plots: Path | None = None) -> dict[str, Any]:
     result, _ = fly("disturbance")
     tr = truth_array(result.truth, result.truth_columns)
     kick = next(d for d in result.scenario.disturbances if d.kind == "kick")
-    settle = settling_time_s(tr, kick.start_s + kick.duration_s)
+    settle = settling_time_s(tr, kick.start_s + kick.duration_s, angle_band_deg=1.0,
+                             rate_band_rad_s=0.1)
     window = (tr["t"] >= kick.start_s) & (tr["t"] < kick.start_s + 5)
     peak_deg = float(np.degrees(np.max(np.abs(np.stack([tr["phi"], tr["theta"]])[:, window]))))
     out = {"result": "a", "scenario": "disturbance", "settling_time_s": settle,
@@ -112,11 +114,13 @@ def result_b(plots: Path | None = None) -> dict[str, Any]:
     theta = np.interp(t, tr["t"], tr["theta"])
     q = np.interp(t, tr["t"], tr["q"])
     fs = 100.0
-    fr_angle = frequency_response(sp, theta, fs)
-    fr_rate = frequency_response(sp, q, fs)
+    # 5 s Welch segments: the chirp sweeps 0.65 Hz per segment, so longer ones smear the
+    # low-frequency bins with leakage from the sweep's start
+    fr_angle = frequency_response(sp, theta, fs, segment_s=5.0)
+    fr_rate = frequency_response(sp, q, fs, segment_s=5.0)
     f0 = next(x for x in result.scenario.sticks if x.kind == "chirp").params["f0_hz"]
     f1 = next(x for x in result.scenario.sticks if x.kind == "chirp").params["f1_hz"]
-    bw = bandwidth_hz(fr_angle, max(f0, 0.1), f1)
+    bw = bandwidth_hz(fr_angle, max(f0, 0.2), f1)
 
     def at(fr, f):
         i = int(np.argmin(np.abs(fr.f_hz - f)))
@@ -124,8 +128,8 @@ def result_b(plots: Path | None = None) -> dict[str, Any]:
                 "phase_deg": float(fr.phase_deg[i]), "coherence": float(fr.coherence[i])}
 
     out = {"result": "b", "scenario": "elevator_chirp", "pitch_bandwidth_hz": bw,
-           "pitch_per_setpoint": [at(fr_angle, f) for f in (0.3, 1.0, 2.0, 3.0)],
-           "rate_per_setpoint_rad_s_per_rad": [at(fr_rate, f) for f in (0.3, 1.0, 2.0, 3.0)],
+           "pitch_per_setpoint": [at(fr_angle, f) for f in (0.4, 1.0, 2.0, 3.0)],
+           "rate_per_setpoint_rad_s_per_rad": [at(fr_rate, f) for f in (0.4, 1.0, 2.0, 3.0)],
            "crash": find_crash(tr) is not None}
     if plots is not None:
         _time_plot(plots / "result_b_elevator_chirp.png", t, {
@@ -154,7 +158,7 @@ def result_c(plots: Path | None = None) -> dict[str, Any]:
     fr_pos = frequency_response(thr, up, fs)
     seg = next(x for x in result.scenario.sticks if x.kind == "chirp")
     f0, f1 = seg.params["f0_hz"], seg.params["f1_hz"]
-    bw = bandwidth_hz(fr_acc, max(f0, 0.2), f1)
+    bw = bandwidth_hz(fr_acc, f0, f1)
     motor_bw = 1.0 / (2 * math.pi * plant.load_vehicle().motor.t_m_s)
     out = {"result": "c", "scenario": "throttle_chirp", "heave_bandwidth_hz": bw,
            "motor_bandwidth_hz": motor_bw, "crash": find_crash(tr) is not None,

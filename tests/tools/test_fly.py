@@ -12,11 +12,12 @@ from tools.cosim.outcome import find_crash, truth_array
 
 
 def test_same_seed_same_bytes_other_seed_other_noise():
-    a, _ = flown.__wrapped__("hover", 1, 6.0)  # two real flights, not the cached one
-    b, _ = flown.__wrapped__("hover", 1, 6.0)
-    c, _ = flown.__wrapped__("hover", 2, 6.0)
+    a, _ = flown.__wrapped__("hover", 1)  # two real flights, not the cached one
+    b, _ = flown.__wrapped__("hover", 1)
+    c, _ = flown.__wrapped__("hover", 2)
+    assert len(a.card[a.log_name]) > 100_000  # a whole flight's log, synced
     assert a.card == b.card and a.truth == b.truth
-    assert a.truth != c.truth
+    assert a.truth != c.truth and a.card != c.card
 
 
 def test_default_flight_takes_off_holds_attitude_and_lands():
