@@ -19,7 +19,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from firmware_model.checks import FLAG_BITS
+from firmware_model.checks import FLAG_BITS, STATE_NAMES
 from protocols.logrecord import decode_card
 from tools.budget_cmd import build_budget_report
 from tools.cosim.flight import Flight, FlightResult
@@ -156,9 +156,10 @@ def summarise(result: FlightResult, budget: dict[str, Any], wall_s: float) -> li
         f"flew {sim_s:.1f} s simulated in {wall_s:.1f} s ({sim_s / wall_s:.1f}x real time), "
         f"seed {result.seed}",
         f"altitude max {max(alt, default=0.0):.2f} m, airborne {len(airborne) / 100:.1f} s, "
-        f"max tilt in the air {tilt:.1f} deg, battery {truth[-1][idx['vbat']]:.2f} V "
+        f"max tilt in the air {tilt:.2f} deg, battery {truth[-1][idx['vbat']]:.2f} V "
         f"soc {100 * truth[-1][idx['soc']]:.0f} %",
-        f"firmware: {len(fw.ticks)} ticks, {fw.overruns} overruns, state {fw.checks.state}, "
+        f"firmware: {len(fw.ticks)} ticks, {fw.overruns} overruns, ends "
+        f"{STATE_NAMES.get(fw.checks.state, fw.checks.state)}, "
         f"imu good {fw.imu_rx.good} crc fail {fw.imu_rx.crc_failures}, "
         f"ppm frames {fw.ppm.frames_ok} rejected {fw.ppm.frames_rejected}",
         f"log: {fw.logger.records} records sent, {fw.logger.dropped} dropped in the TX ring; "
