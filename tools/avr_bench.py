@@ -27,6 +27,7 @@ from pathlib import Path
 BENCH_DIR = Path(__file__).resolve().parent / "avr"
 RUNNER_SOURCE = BENCH_DIR / "simavr_runner.c"
 PROFILE_SOURCE = BENCH_DIR / "simavr_profile.c"
+RUNNER_SETUP = BENCH_DIR / "simavr_bench_setup.h"  # shared by both runners
 SIMAVR_INCLUDE = Path("/usr/include/simavr")
 AVR_LIBC_IO_H = Path("/usr/lib/avr/include/avr/io.h")
 INSTALL_HINT = "apt-get install -y gcc-avr avr-libc binutils-avr simavr libsimavr-dev gcc"
@@ -109,11 +110,12 @@ def build_runner(build_dir: Path, source: Path = RUNNER_SOURCE) -> Path:
     `source` may name the profiling variant, PROFILE_SOURCE.
     """
     build_dir.mkdir(parents=True, exist_ok=True)
-    digest = hashlib.sha256(source.read_bytes()).hexdigest()[:12]
+    digest = hashlib.sha256(source.read_bytes() + RUNNER_SETUP.read_bytes()).hexdigest()[:12]
     runner = build_dir / f"{source.stem}-{digest}"
     if not runner.exists():
         _run(
-            ["cc", "-O2", f"-I{SIMAVR_INCLUDE}", "-o", str(runner), str(source), "-lsimavr"],
+            ["cc", "-O2", f"-I{SIMAVR_INCLUDE}", f"-I{BENCH_DIR}", "-o", str(runner), str(source),
+             "-lsimavr"],
             f"building {source.name}",
         )
     return runner

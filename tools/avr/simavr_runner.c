@@ -14,25 +14,12 @@
  *
  * Usage: simavr_runner FIRMWARE.elf INPUT.bin [MCU] [F_CPU]
  */
-#include <stdio.h>
-#include <stdlib.h>
-#include <string.h>
+#include "simavr_bench_setup.h"
 
-#include "sim_avr.h"
-#include "sim_elf.h"
-#include "sim_io.h"
-
-static FILE *input;
 static unsigned long long start_cycle, measured;
 static unsigned char record[4096];
 static size_t record_len;
 static int overflow;
-
-static uint8_t read_input(struct avr_t *avr, avr_io_addr_t addr, void *param)
-{
-    int c = fgetc(input);
-    return c == EOF ? 0 : (uint8_t)c;
-}
 
 static void write_output(struct avr_t *avr, avr_io_addr_t addr, uint8_t v, void *param)
 {
@@ -60,35 +47,9 @@ static void write_marker(struct avr_t *avr, avr_io_addr_t addr, uint8_t v, void 
 
 int main(int argc, char **argv)
 {
-    if (argc < 3) {
-        fprintf(stderr, "usage: %s FIRMWARE.elf INPUT.bin [MCU] [F_CPU]\n", argv[0]);
+    avr_t *avr = bench_setup(argc, argv, write_output, write_marker);
+    if (!avr)
         return 2;
-    }
-    const char *mcu = argc > 3 ? argv[3] : "atmega328p";
-    unsigned long f_cpu = argc > 4 ? strtoul(argv[4], NULL, 10) : 8000000UL;
-    input = fopen(argv[2], "rb");
-    if (!input) {
-        fprintf(stderr, "cannot open input %s\n", argv[2]);
-        return 2;
-    }
-    elf_firmware_t firmware;
-    memset(&firmware, 0, sizeof firmware);
-    if (elf_read_firmware(argv[1], &firmware)) {
-        fprintf(stderr, "cannot read firmware %s\n", argv[1]);
-        return 2;
-    }
-    avr_t *avr = avr_make_mcu_by_name(mcu);
-    if (!avr) {
-        fprintf(stderr, "unknown MCU %s\n", mcu);
-        return 2;
-    }
-    avr_init(avr);
-    avr->frequency = f_cpu;
-    avr->log = LOG_ERROR;
-    avr_load_firmware(avr, &firmware);
-    avr_register_io_read(avr, 0x4B, read_input, NULL);
-    avr_register_io_write(avr, 0x3E, write_output, NULL);
-    avr_register_io_write(avr, 0x4A, write_marker, NULL);
 
     int state = cpu_Running;
     while (state != cpu_Done && state != cpu_Crashed)
