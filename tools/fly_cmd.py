@@ -187,7 +187,6 @@ def _crash_line(flight: dict[str, Any]) -> str:
 class _Progress:
     def __init__(self, stream) -> None:
         self.stream, self.started = stream, time.monotonic()
-        self.shown = False
 
     def __call__(self, frac: float) -> None:
         if time.monotonic() - self.started < 2.0 and frac < 1.0:
@@ -195,7 +194,6 @@ class _Progress:
         bar = "#" * int(30 * frac)
         self.stream.write(f"\rflying [{bar:<30}] {100 * frac:5.1f} %")
         self.stream.flush()
-        self.shown = True
         if frac >= 1.0:
             self.stream.write("\n")
 

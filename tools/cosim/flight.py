@@ -27,6 +27,7 @@ of 256 ticks, and OCR0A = 0 disconnects the pin (the ESC model's convention for 
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -381,8 +382,6 @@ class Flight:
 
 def _vertical_speed_ned(state) -> float:
     """d(z)/dt in NED from body velocity and attitude (positive down)."""
-    import math
-
     u, v, w = state.velocity_body_m_s
     phi, theta, _ = state.euler_rad
     return (-math.sin(theta) * u + math.cos(theta) * math.sin(phi) * v

@@ -74,22 +74,6 @@ def settling_time_s(tr: dict[str, np.ndarray], after_s: float, angle_band_deg: f
     return float(t[last_bad + 1] - after_s)
 
 
-def heading_settling_time_s(tr: dict[str, np.ndarray], after_s: float, band_deg: float = 1.0,
-                            reference_deg: float | None = None) -> float | None:
-    """Seconds from `after_s` until yaw stays within `band_deg` of where it settles."""
-    t = tr["t"]
-    psi = np.degrees(np.unwrap(tr["psi"]))
-    idx = np.nonzero(t >= after_s)[0]
-    if idx.size == 0:
-        return None
-    final = psi[idx[-1]] if reference_deg is None else reference_deg
-    bad = np.nonzero(np.abs(psi[idx] - final) > band_deg)[0]
-    if bad.size == 0:
-        return 0.0
-    last_bad = idx[bad[-1]]
-    return None if last_bad + 1 >= len(t) else float(t[last_bad + 1] - after_s)
-
-
 @dataclass(frozen=True)
 class FrequencyResponse:
     f_hz: np.ndarray
