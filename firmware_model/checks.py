@@ -19,18 +19,20 @@ Times are the firmware clock: u32 Timer1 ticks (1 us at 8 MHz, /8), differences 
 
 from __future__ import annotations
 
+from typing import Final
+
 from firmware_model.cycles import CostTable
 from firmware_model.settings import FirmwareSettings
 
 __all__ = ["DISARMED", "ARMED", "FAILSAFE", "FlightChecks", "FLAG_BITS"]
 
-DISARMED = 0
-ARMED = 1
-FAILSAFE = 2
-STATE_NAMES = {DISARMED: "disarmed", ARMED: "armed", FAILSAFE: "failsafe"}
+DISARMED: Final = 0
+ARMED: Final = 1
+FAILSAFE: Final = 2
+STATE_NAMES: Final = {DISARMED: "disarmed", ARMED: "armed", FAILSAFE: "failsafe"}
 
 # Log record `flags` byte (u8), bit positions.
-FLAG_BITS: dict[str, int] = {
+FLAG_BITS: Final[dict[str, int]] = {
     "armed": 0,  # motors enabled (armed or failsafe)
     "failsafe": 1,  # PPM lost while armed: level + fixed throttle
     "ppm_lost": 2,
@@ -39,7 +41,7 @@ FLAG_BITS: dict[str, int] = {
     "late": 5,  # this tick started late (the previous one overran)
 }
 
-_U32 = 0xFFFFFFFF
+_U32: Final = 0xFFFFFFFF
 
 
 class FlightChecks:

@@ -18,7 +18,7 @@ from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
 from types import MappingProxyType
-from typing import Any
+from typing import Any, Final
 
 from firmware_model.errors import CostTableError
 
@@ -33,10 +33,10 @@ __all__ = [
     "ns_to_cycles",
 ]
 
-COST_KINDS: tuple[str, ...] = ("manual", "measured", "estimate")
+COST_KINDS: Final[tuple[str, ...]] = ("manual", "measured", "estimate")
 
 # The ops the firmware contract promises in every table (flight and ESC models charge them).
-REQUIRED_OPS: tuple[str, ...] = (
+REQUIRED_OPS: Final[tuple[str, ...]] = (
     "ld_st_byte", "alu8", "add16", "add32", "cmp16", "cmp32", "shift16_bit", "shift32_bit",
     "branch", "call_ret", "mul8", "mul_s16_s16_s32", "mul_u16_u16_u32", "mul_s32_s32_s32",
     "div_u16", "div_u32", "div_s32", "float_to_s32", "s32_to_float", "float_mul", "float_add",
@@ -44,8 +44,8 @@ REQUIRED_OPS: tuple[str, ...] = (
     "crc16_byte", "u16_to_decimal_digit", "pin_change_isr", "timer_ovf_isr",
 )
 
-_OP_KEYS = frozenset({"cycles", "source", "kind", "note"})
-_PACKAGED_NAME = "costs.toml"
+_OP_KEYS: Final = frozenset({"cycles", "source", "kind", "note"})
+_PACKAGED_NAME: Final = "costs.toml"
 
 
 def cycles_to_ns(cycles: int, f_cpu_hz: int) -> int:
@@ -175,7 +175,7 @@ def _parse_op(origin: str, name: str, row: object) -> OpCost:
     return OpCost(name, cycles, source, kind)
 
 
-_DEFAULT: list[CostTable] = []
+_DEFAULT: Final[list[CostTable]] = []
 
 
 def default_costs() -> CostTable:
@@ -213,6 +213,10 @@ class CycleMeter:
     def total(self) -> int:
         """Cycles charged since construction or the last reset, all tasks."""
         return self._total
+
+    def task_cycles(self, task: str) -> int:
+        """Cycles charged to `task` (0 if none)."""
+        return self._by_task.get(task, 0)
 
     @property
     def by_task(self) -> dict[str, int]:

@@ -40,6 +40,8 @@ Integers only; time in ns from power-on, CPU cycles through f_cpu_hz.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from math import gcd
+from typing import Final
 
 from firmware_model.cycles import CostTable, CycleMeter, default_costs
 from firmware_model.errors import FirmwareModelError
@@ -48,22 +50,22 @@ __all__ = ["Attiny13aEsc", "IsrLoad", "EscInputError", "F_CPU_HZ", "TIMER0_PRESC
            "FULL_ON_OVF", "TIMEOUT_OVF", "SRAM_BYTES", "STATE_BYTES", "STACK_BYTES",
            "ISR_BUDGET_CYCLES"]
 
-F_CPU_HZ = 9_600_000
-TIMER0_PRESCALER = 8
-CYCLES_PER_OVF = 256 * TIMER0_PRESCALER
-FULL_ON_OVF = 11
-TIMEOUT_OVF = 29
-SRAM_BYTES = 64  # WIRE_FORMATS §5, iotn13a.h
+F_CPU_HZ: Final = 9_600_000
+TIMER0_PRESCALER: Final = 8
+CYCLES_PER_OVF: Final = 256 * TIMER0_PRESCALER
+FULL_ON_OVF: Final = 11
+TIMEOUT_OVF: Final = 29
+SRAM_BYTES: Final = 64  # WIRE_FORMATS §5, iotn13a.h
 # .bss of the compiled C (avr-size): ovf 1, t_rise 2, period 2, high 2, idle 1, flags 1, rises 1
-STATE_BYTES = 10
+STATE_BYTES: Final = 10
 # Worst stack: crt0's call of main (2) + RCALL __udivmodsi4 (2, it pushes nothing) + an ISR on
 # top (return address 2 + 9 pushes in the PCINT0 prologue); ISRs do not nest.
-STACK_BYTES = 2 + 2 + 2 + 9
+STACK_BYTES: Final = 2 + 2 + 2 + 9
 # An ISR must end before the shortest event it must see next: the 16 us pulse of OCR 1 is
 # 153 cycles and may queue behind the overflow ISR, so each ISR <= 96 cycles (10 us).
-ISR_BUDGET_CYCLES = 96
+ISR_BUDGET_CYCLES: Final = 96
 # Cycles from the edge to the TCNT0 read: response 4 + RJMP 2 + 20 prologue + 1.
-_SAMPLE_DELAY_CYCLES = 27
+_SAMPLE_DELAY_CYCLES: Final = 27
 
 
 class EscInputError(FirmwareModelError):
@@ -93,12 +95,15 @@ class Attiny13aEsc:
         if f_cpu_hz <= 0:
             raise EscInputError(f"f_cpu_hz must be > 0, got {f_cpu_hz}")
         self.f_cpu_hz = f_cpu_hz
-        self.meter = CycleMeter(costs if costs is not None else default_costs())
-        self._isr_cycles = self.meter.costs.cycles("pin_change_isr")
-        self._ovf_cycles = self.meter.costs.cycles("timer_ovf_isr")
-        self._update_cycles = self.meter.costs.cycles("esc_duty_update")
+        self._meter = CycleMeter(costs if costs is not None else default_costs())
+        self._isr_cycles = self._meter.costs.cycles("pin_change_isr")
+        self._ovf_cycles = self._meter.costs.cycles("timer_ovf_isr")
+        self._update_cycles = self._meter.costs.cycles("esc_duty_update")
+        g = gcd(f_cpu_hz, 1_000_000_000)  # cycles = ns * num / den, in small integers
+        self._num, self._den = f_cpu_hz // g, 1_000_000_000 // g
         self.ram_bytes: int = STATE_BYTES + STACK_BYTES
         self.duty_events: list[tuple[int, int]] = []
+        self._arithmetic = arithmetic_overflows
         self._run_overflows = (self._run_overflows_arithmetic if arithmetic_overflows
                                else self._run_overflows_stepwise)
         self.reset()
@@ -116,15 +121,30 @@ class Attiny13aEsc:
         self._idle = 0
         self._rises = 0
         self.duty_events = []
-        self.meter.reset()
+        self._meter.reset()
+        # ISR and update runs not yet charged to the meter (`meter` charges them when read)
+        self._n_pcint = self._n_ovf = self._n_update = 0
+
+    @property
+    def meter(self) -> CycleMeter:
+        """The ESC's cycle meter (tasks pcint, timer0_ovf, main), charged up to now."""
+        m = self._meter
+        for task, runs, cost in (("timer0_ovf", self._n_ovf, self._ovf_cycles),
+                                 ("pcint", self._n_pcint, self._isr_cycles),
+                                 ("main", self._n_update, self._update_cycles)):
+            if runs:
+                m.task = task
+                m.charge_cycles(runs * cost)
+        self._n_pcint = self._n_ovf = self._n_update = 0
+        return m
 
     # -- time helpers -------------------------------------------------------------------
     def _cycles(self, t_ns: int) -> int:
-        return t_ns * self.f_cpu_hz // 1_000_000_000
+        return t_ns * self._num // self._den
 
     def _ns(self, cycles: int) -> int:
         # ceil: the event is visible at the first ns at or after that cycle
-        return -(-cycles * 1_000_000_000 // self.f_cpu_hz)
+        return -(-cycles * self._den // self._num)
 
     def _ticks16(self, cycles: int) -> int:
         return (cycles // TIMER0_PRESCALER) & 0xFFFF
@@ -134,6 +154,8 @@ class Attiny13aEsc:
         self._pending.append((at_cycle // CYCLES_PER_OVF + 1, value))
 
     def _apply_pending(self, upto_ovf: int) -> None:
+        if not self._pending:
+            return
         keep = []
         for ovf, value in self._pending:
             if ovf <= upto_ovf:
@@ -151,8 +173,7 @@ class Attiny13aEsc:
         while self._ovf_done < last:
             self._ovf_done += 1
             self._apply_pending(self._ovf_done)
-            self.meter.task = "timer0_ovf"
-            self.meter.charge_cycles(self._ovf_cycles)
+            self._n_ovf += 1
             i = self._idle
             if i != 255:
                 i += 1
@@ -181,9 +202,7 @@ class Attiny13aEsc:
             return
         if done < last:
             n = last - done
-            meter = self.meter
-            meter.task = "timer0_ovf"
-            meter.charge_cycles(self._ovf_cycles * n)
+            self._n_ovf += n
             idle0 = self._idle
             target = FULL_ON_OVF if self._pin else TIMEOUT_OVF
             # idle saturates at 255; it equals `target` after (target - idle0) overflows
@@ -225,11 +244,13 @@ class Attiny13aEsc:
         self.advance(t_ns)
         if level == self._pin:
             return  # not a change: no pin-change interrupt
+        self._pin_change(level, self._cycles(t_ns))
+
+    def _pin_change(self, level: int, edge_cycle: int) -> None:
+        """The PCINT0 ISR (and the main loop's update after a falling edge), clock advanced."""
         self._pin = level
-        edge_cycle = self._cycles(t_ns)
         now = self._ticks16(edge_cycle + _SAMPLE_DELAY_CYCLES)
-        self.meter.task = "pcint"
-        self.meter.charge_cycles(self._isr_cycles)
+        self._n_pcint += 1
         self._idle = 0
         if level:
             self._period = (now - self._t_rise) & 0xFFFF
@@ -241,11 +262,43 @@ class Attiny13aEsc:
         if self._rises < 2 or self._period == 0:
             return
         # main loop picks up the flag after the ISR and spends the update
-        self.meter.task = "main"
-        self.meter.charge_cycles(self._update_cycles)
+        self._n_update += 1
         d = (self._high * 256 + self._period // 2) // self._period
         value = 0 if d == 0 else 255 if d >= 256 else d - 1
         self._write_ocr(value, edge_cycle + self._isr_cycles + self._update_cycles)
+
+    def feed_edges(self, edges: list[tuple[int, int]], until_ns: int) -> None:
+        """`feed_edge` for each (t_ns, level) in time order, then `advance(until_ns)`: one call
+        for a window's edges (the co-simulation's per-step batch), same state as edge by edge.
+
+        Between two edges of a running PWM command nothing happens but overflow ISRs that only
+        count (no buffered OCR0A write due, idle short of its timeout); those are counted here
+        without the general overflow walk."""
+        num, den = self._num, self._den
+        for t_ns, level in edges:
+            if level == self._pin:
+                if level != 0 and level != 1:
+                    raise EscInputError(f"edge level must be 0 or 1, got {level!r}")
+                continue
+            if level != 0 and level != 1:
+                raise EscInputError(f"edge level must be 0 or 1, got {level!r}")
+            if t_ns < self._t_ns:
+                raise EscInputError(f"time went backwards: {t_ns} ns < {self._t_ns} ns")
+            self._t_ns = t_ns
+            cycle = t_ns * num // den
+            last = cycle // CYCLES_PER_OVF
+            n = last - self._ovf_done
+            if n > 0:
+                idle = self._idle + n
+                if self._arithmetic and not self._pending and idle < (
+                        FULL_ON_OVF if self._pin else TIMEOUT_OVF):
+                    self._n_ovf += n
+                    self._ovf_done = last
+                    self._idle = idle
+                else:
+                    self._run_overflows(cycle)
+            self._pin_change(level, cycle)
+        self.advance(until_ns)
 
     def take_duty_events(self) -> list[tuple[int, int]]:
         """Drain the (t_ns, ocr0a) changes recorded so far."""

@@ -14,7 +14,7 @@ op names of costs.toml).
 
 from __future__ import annotations
 
-from typing import Literal
+from typing import Final, Literal
 
 from firmware_model.errors import FirmwareModelError
 
@@ -51,9 +51,9 @@ class DivisionByZeroError(FixedPointError):
     """Integer division or remainder by zero: undefined behaviour in C, an error here."""
 
 
-CTYPE_BITS: dict[str, int] = {"s8": 8, "u8": 8, "s16": 16, "u16": 16, "s32": 32, "u32": 32}
+CTYPE_BITS: Final[dict[str, int]] = {"s8": 8, "u8": 8, "s16": 16, "u16": 16, "s32": 32, "u32": 32}
 
-CTYPE_RANGES: dict[str, tuple[int, int]] = {
+CTYPE_RANGES: Final[dict[str, tuple[int, int]]] = {
     "s8": (-0x80, 0x7F),
     "u8": (0, 0xFF),
     "s16": (-0x8000, 0x7FFF),
@@ -95,7 +95,7 @@ def to_u32(x: int) -> int:
     return x & 0xFFFF_FFFF
 
 
-_WRAPPERS = {"s8": to_s8, "u8": to_u8, "s16": to_s16, "u16": to_u16, "s32": to_s32, "u32": to_u32}
+_WRAPPERS: Final = {"s8": to_s8, "u8": to_u8, "s16": to_s16, "u16": to_u16, "s32": to_s32, "u32": to_u32}
 
 
 def _range(ctype: str) -> tuple[int, int]:

@@ -38,8 +38,8 @@ from __future__ import annotations
 
 from collections import deque
 from collections.abc import Callable, Iterable
-from dataclasses import dataclass
 from math import gcd
+from typing import Final
 
 from firmware_model.checks import FLAG_BITS, FlightChecks
 from firmware_model.cycles import CostTable, CycleMeter, default_costs
@@ -49,6 +49,7 @@ from firmware_model.logger import FlightLogger
 from firmware_model.mixer import MIX_DISARMED_OPS, MIX_OPS, MixerConfig, mix
 from firmware_model.pid import PidAxis, PidLimits, gains_from_decimal
 from firmware_model.ppm_decoder import PpmDecoder
+from firmware_model.records import Record
 from firmware_model.setpoints import SetpointConfig, StickMapper
 from firmware_model.settings import FirmwareSettings
 from firmware_model.timers import PwmOutputs, Timer1Capture
@@ -57,36 +58,35 @@ from firmware_model.vn100_rx import ImuSample, Vn100AsciiReceiver, Vn100BinaryRe
 
 __all__ = ["FlightFirmware", "FirmwareOutputs", "TickRecord", "TASKS", "FirmwareInputError"]
 
-TASKS: tuple[str, ...] = ("imu", "ppm", "checks", "control", "pwm", "log")
-_INF = 1 << 62
-_U32 = 0xFFFFFFFF
-_V_CAPT = VECTORS["TIMER1_CAPT"]
-_V_COMPA = VECTORS["TIMER1_COMPA"]
-_V_RX = VECTORS["USART_RX"]
-_V_UDRE = VECTORS["USART_UDRE"]
+TASKS: Final[tuple[str, ...]] = ("imu", "ppm", "checks", "control", "pwm", "log")
+_INF: Final = 1 << 62
+_U32: Final = 0xFFFFFFFF
+_V_CAPT: Final = VECTORS["TIMER1_CAPT"]
+_V_COMPA: Final = VECTORS["TIMER1_COMPA"]
+_V_RX: Final = VECTORS["USART_RX"]
+_V_UDRE: Final = VECTORS["USART_UDRE"]
 
 # Stick -> setpoint mapping per loop (setpoints.StickMapper.update), avr-gcc -Os shape
 # [estimate]: 4 channels clamped and deadbanded (cmp16/branch), 3 Q16 multiplies, the yaw
 # accumulator (add32, wrap cmp32) and the stores.
-SETPOINT_OPS: dict[str, int] = {
+SETPOINT_OPS: Final[dict[str, int]] = {
     "ld_st_byte": 8 + 8, "cmp16": 4 * 4, "branch": 4 * 4 + 2, "add16": 4 * 2,
     "mul_s32_s32_s32": 4, "add32": 4 + 2, "cmp32": 2 + 3, "alu8": 12, "call_ret": 1,
 }
 # Writing four OCRs (STS each) from the mixer's compare values, plus the call.
-PWM_OPS: dict[str, int] = {"ld_st_byte": 8, "call_ret": 1}
+PWM_OPS: Final[dict[str, int]] = {"ld_st_byte": 8, "call_ret": 1}
 # TIMER1_COMPA (timer pacing): OCR1A += period (16-bit read-modify-write), set the tick flag.
-COMPA_OPS: dict[str, int] = {"isr_entry_exit": 1, "ld_st_byte": 4 + 1, "add16": 1, "alu8": 1}
+COMPA_OPS: Final[dict[str, int]] = {"isr_entry_exit": 1, "ld_st_byte": 4 + 1, "add16": 1, "alu8": 1}
 # Main-loop overhead per tick: the loop's own calls and the firmware clock read (TCNT1 and
 # the software 32-bit extension).
-LOOP_OPS: dict[str, int] = {"call_ret": 2, "ld_st_byte": 8, "add32": 1, "cmp16": 1, "branch": 2}
+LOOP_OPS: Final[dict[str, int]] = {"call_ret": 2, "ld_st_byte": 8, "add32": 1, "cmp16": 1, "branch": 2}
 
 
 class FirmwareInputError(FirmwareModelError):
     """An input event the chip cannot have seen (time going backwards, bad byte or level)."""
 
 
-@dataclass(frozen=True)
-class FirmwareOutputs:
+class FirmwareOutputs(Record):
     """What left the chip in one run_until window.
 
     tx: (t_ns, byte) at each byte's stop-bit end on the TX line (to the OpenLog);
@@ -94,27 +94,35 @@ class FirmwareOutputs:
     OC0A, OC0B, OC2A, OC2B); ticks: loop ticks that completed in the window.
     """
 
-    tx: list[tuple[int, int]]
-    pwm: list[tuple[int, int, int]]
-    ticks: int
+    _fields = ("tx", "pwm", "ticks")
+
+    def __init__(self, tx: list[tuple[int, int]], pwm: list[tuple[int, int, int]],
+                 ticks: int) -> None:
+        self.tx = tx
+        self.pwm = pwm
+        self.ticks = ticks
 
 
-@dataclass(frozen=True, slots=True)
-class TickRecord:
+class TickRecord(Record):
     """One loop tick: start/end cycles, lateness (cycles after its trigger), cycles per task,
     ISR cycles inside the tick window, and whether it had a new IMU packet."""
 
-    start_cycle: int
-    end_cycle: int
-    late_cycles: int
-    imu: int
-    ppm: int
-    checks: int
-    control: int
-    pwm: int
-    log: int
-    isr: int
-    new_imu: bool
+    _fields = ("start_cycle", "end_cycle", "late_cycles", "imu", "ppm", "checks", "control", "pwm",
+               "log", "isr", "new_imu")
+
+    def __init__(self, start_cycle: int, end_cycle: int, late_cycles: int, imu: int, ppm: int,
+                 checks: int, control: int, pwm: int, log: int, isr: int, new_imu: bool) -> None:
+        self.start_cycle = start_cycle
+        self.end_cycle = end_cycle
+        self.late_cycles = late_cycles
+        self.imu = imu
+        self.ppm = ppm
+        self.checks = checks
+        self.control = control
+        self.pwm = pwm
+        self.log = log
+        self.isr = isr
+        self.new_imu = new_imu
 
     @property
     def work_cycles(self) -> int:
@@ -217,7 +225,7 @@ class FlightFirmware:
         self.missed_ticks = 0
         self._isr_end = 0
         self._script: deque[list] = deque()
-        self._tx_out: deque[tuple[int, int]] = deque()
+        self._tx_out: deque[tuple[int, int]] = deque()  # (t_ns, byte) on the TX line
         self._pwm_out: deque[tuple[int, int, int]] = deque()
         self._boot_pending = self.logger.header
         self.booted_cycle: int | None = None
@@ -225,7 +233,7 @@ class FlightFirmware:
         self._idle_since = 0
         self._pending_imu_cycles = 0
         self.imu: ImuSample | None = None
-        self.ticks: list[tuple] = []
+        self.ticks: list[TickRecord] = []
         self._ticks_done = 0
         self._cur: list | None = None
         self._armed_prev = False
@@ -261,17 +269,21 @@ class FlightFirmware:
 
     def uart_rx_bytes(self, events: Iterable[tuple[int, int]]) -> None:
         """Many uart_rx events, in time order."""
-        conv = self._to_cycle
+        evs: list[tuple[int, int]] = events if isinstance(events, list) else list(events)
+        num, den = self._ns_num, self._ns_den
+        last = self._rx_t[-1] if len(self._rx_t) > self._rx_i else self._input_floor
         times = []
         data = bytearray()
-        for t_ns, byte in events:
-            times.append(conv(t_ns))
+        for t_ns, byte in evs:
+            cyc = -((-t_ns * num) // den)  # _to_cycle, inline: this runs for every RX byte
+            if cyc < last:
+                raise FirmwareInputError("uart_rx_bytes: times must not decrease or be in the "
+                                         "past")
+            if not 0 <= byte <= 0xFF:
+                raise FirmwareInputError(f"uart_rx_bytes: byte must be 0..255, got {byte!r}")
+            last = cyc
+            times.append(cyc)
             data.append(byte)
-        if not times:
-            return
-        last = self._rx_t[-1] if len(self._rx_t) > self._rx_i else self._input_floor
-        if times[0] < last or any(b < a for a, b in zip(times, times[1:], strict=False)):
-            raise FirmwareInputError("uart_rx_bytes: times must not decrease or be in the past")
         self._rx_t.extend(times)
         self._rx_b += data
 
@@ -338,7 +350,7 @@ class FlightFirmware:
         elif kind == 2:
             end = ic.service(req, _V_UDRE, self._udre_isr)
             done, byte = self.usart.udre_isr(end)
-            self._tx_out.append((done, byte))
+            self._tx_out.append((done * self._ns_den // self._ns_num, byte))
         else:
             end = ic.service(req, _V_COMPA, self._compa_isr)
             self._compa_next += self._compa_period
@@ -413,11 +425,19 @@ class FlightFirmware:
         rx_b = self._rx_b
         i = self._rx_i
         n = len(rx_t)
+        # The rings change only here while the loop runs: bytes put into the RX ring are
+        # collected in new_b/new_t and bytes taken from the TX ring are counted in k, and both
+        # are applied in bulk (before done() looks at the USART, and at the end).
         ring = usart.rx_ring
         ring_times = usart.rx_ring_times
+        ring_len = len(ring)
+        new_b: list[int] = []
+        new_t: list[int] = []
         rx_cap = usart.rx_size - 1
         txr = usart.tx_ring
         txt = usart.tx_ring_times
+        k = 0
+        tx_n = len(txr)
         busy = ic.busy_until
         rx_cost = self._rx_isr
         ud_cost = self._udre_isr
@@ -425,6 +445,7 @@ class FlightFirmware:
         shift_end = usart.shift_end
         udr_empty = usart.udr_empty_at
         tx_out = self._tx_out
+        ns_num, ns_den = self._ns_num, self._ns_den
         rx_runs = rx_lat = rx_max = ud_runs = ud_lat = ud_max = 0
         put = drops = 0
         end = -1
@@ -433,8 +454,8 @@ class FlightFirmware:
         want_n = want if want is not None else _INF
         while True:
             r_rx = rx_t[i] if i < n else _INF
-            if txr:
-                t0 = txt[0]
+            if k < tx_n:
+                t0 = txt[k]
                 r_ud = t0 if t0 > udr_empty else udr_empty
             else:
                 r_ud = _INF
@@ -447,12 +468,12 @@ class FlightFirmware:
             if r_rx <= start:
                 j = i + RX_FIFO_DEPTH
                 if j < n and rx_t[j] <= start:
-                    k = j
-                    while k < n and rx_t[k] <= start:
-                        k += 1
-                    usart.rx_dor += k - j
-                    del rx_t[j:k]
-                    del rx_b[j:k]
+                    m = j
+                    while m < n and rx_t[m] <= start:
+                        m += 1
+                    usart.rx_dor += m - j
+                    del rx_t[j:m]
+                    del rx_b[j:m]
                     n = len(rx_t)
                 end = start + rx_cost
                 lat = start - r_rx + entry
@@ -460,9 +481,10 @@ class FlightFirmware:
                 rx_lat += lat
                 if lat > rx_max:
                     rx_max = lat
-                if len(ring) < rx_cap:
-                    ring.append(rx_b[i])
-                    ring_times.append(end)
+                if ring_len < rx_cap:
+                    new_b.append(rx_b[i])
+                    new_t.append(end)
+                    ring_len += 1
                     put += 1
                 else:
                     drops += 1
@@ -474,23 +496,38 @@ class FlightFirmware:
                 ud_lat += lat
                 if lat > ud_max:
                     ud_max = lat
-                byte = txr[0]
-                del txr[0]
-                del txt[0]
+                byte = txr[k]
+                k += 1
                 s0 = end if end > shift_end else shift_end
                 shift_end = s0 + bc
                 udr_empty = s0
-                tx_out.append((shift_end, byte))
+                tx_out.append((shift_end * ns_den // ns_num, byte))
             busy = end + 1
-            if len(ring) >= want_n:
+            if ring_len >= want_n:
                 hit = True
                 break
             if done is not None:
                 usart.shift_end = shift_end
                 usart.udr_empty_at = udr_empty
+                if new_b:
+                    ring.extend(new_b)
+                    ring_times.extend(new_t)
+                    new_b = []
+                    new_t = []
+                if k:
+                    del txr[:k]
+                    del txt[:k]
+                    k = 0
                 if done():
                     hit = True
                     break
+                tx_n = len(txr)
+        if new_b:
+            ring.extend(new_b)
+            ring_times.extend(new_t)
+        if k:
+            del txr[:k]
+            del txt[:k]
         if end >= 0:
             self.now = end
             self._isr_end = end
@@ -563,18 +600,17 @@ class FlightFirmware:
                 break
         self._input_floor = limit
         tx = []
-        out = self._tx_out
+        out = self._tx_out  # (t_ns, byte): stamped in ns when the byte was shifted out
+        while out and out[0][0] <= t_ns:
+            tx.append(out.popleft())
         num, den = self._ns_num, self._ns_den
-        while out and out[0][0] * den // num <= t_ns:
-            c, b = out.popleft()
-            tx.append((c * den // num, b))
         pwm = []
         pout = self._pwm_out
         while pout and pout[0][0] * den // num <= t_ns:
             c, ch, ocr = pout.popleft()
             pwm.append((c * den // num, ch, ocr))
         self.meter.task = "isr"
-        isr_new = self.interrupts.isr_cycles - self.meter.by_task.get("isr", 0)
+        isr_new = self.interrupts.isr_cycles - self.meter.task_cycles("isr")
         if isr_new > 0:
             self.meter.charge_cycles(isr_new)
         return FirmwareOutputs(tx, pwm, self._ticks_done - ticks_before)
@@ -800,6 +836,7 @@ class FlightFirmware:
 
     def _end_tick(self) -> None:
         cur = self._cur
+        assert cur is not None
         end = self.now
         start = cur[0]
         isr = self.interrupts.isr_cycles - cur[8]

@@ -20,6 +20,7 @@ Times are CPU cycles (ints).
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Final
 
 __all__ = [
     "VECTORS",
@@ -33,19 +34,19 @@ __all__ = [
 ]
 
 # ATmega328P interrupt vectors, datasheet numbering (1 = RESET). Data, not code.
-VECTORS: dict[str, int] = {
+VECTORS: Final[dict[str, int]] = {
     "RESET": 1, "INT0": 2, "INT1": 3, "PCINT0": 4, "PCINT1": 5, "PCINT2": 6, "WDT": 7,
     "TIMER2_COMPA": 8, "TIMER2_COMPB": 9, "TIMER2_OVF": 10, "TIMER1_CAPT": 11,
     "TIMER1_COMPA": 12, "TIMER1_COMPB": 13, "TIMER1_OVF": 14, "TIMER0_COMPA": 15,
     "TIMER0_COMPB": 16, "TIMER0_OVF": 17, "SPI_STC": 18, "USART_RX": 19, "USART_UDRE": 20,
     "USART_TX": 21, "ADC": 22, "EE_READY": 23, "ANALOG_COMP": 24, "TWI": 25, "SPM_READY": 26,
 }
-VECTOR_NAMES: dict[int, str] = {number: name for name, number in VECTORS.items()}
+VECTOR_NAMES: Final[dict[int, str]] = {number: name for name, number in VECTORS.items()}
 
-RESPONSE_CYCLES = 4  # PC push; +4 when waking from sleep (the model never sleeps)
-JMP_CYCLES = 3  # the vector slot's JMP
-RETI_CYCLES = 4
-MAIN_INSTRUCTIONS_BETWEEN = 1  # cycles of main program guaranteed between two ISRs
+RESPONSE_CYCLES: Final = 4  # PC push; +4 when waking from sleep (the model never sleeps)
+JMP_CYCLES: Final = 3  # the vector slot's JMP
+RETI_CYCLES: Final = 4
+MAIN_INSTRUCTIONS_BETWEEN: Final = 1  # cycles of main program guaranteed between two ISRs
 
 
 @dataclass(frozen=True)

@@ -22,7 +22,9 @@ so the gap shows in the log.
 
 from __future__ import annotations
 
+import struct
 from collections.abc import Sequence
+from typing import Final
 
 from firmware_model.cycles import CostTable
 from firmware_model.errors import FirmwareConfigError
@@ -30,10 +32,11 @@ from protocols.logrecord import DEFAULT_LAYOUT, LogField
 
 __all__ = ["FlightLogger", "LAYOUTS", "header_line"]
 
-LAYOUTS: dict[str, tuple[LogField, ...]] = {"default": tuple(DEFAULT_LAYOUT)}
-_SIZES = {"u8": 1, "s8": 1, "u16": 2, "s16": 2, "u32": 4, "s32": 4}
-_SIGNED = {"s8", "s16", "s32"}
-_XMODEM_POLY = 0x1021
+LAYOUTS: Final[dict[str, tuple[LogField, ...]]] = {"default": tuple(DEFAULT_LAYOUT)}
+_SIZES: Final = {"u8": 1, "s8": 1, "u16": 2, "s16": 2, "u32": 4, "s32": 4}
+_SIGNED: Final = {"s8", "s16", "s32"}
+_UNSIGNED: Final = {1: "B", 2: "H", 4: "I"}  # struct codes by size
+_XMODEM_POLY: Final = 0x1021
 
 
 def header_line(layout: Sequence[LogField], form: str) -> bytes:
@@ -52,7 +55,7 @@ def _crc_table() -> tuple[int, ...]:
     return tuple(table)
 
 
-_CRC = _crc_table()
+_CRC: Final = _crc_table()
 
 
 class FlightLogger:
@@ -72,6 +75,8 @@ class FlightLogger:
         self.ctypes = tuple(f.ctype for f in self.layout)
         self.header = header_line(self.layout, form)
         self.payload_len = sum(_SIZES[t] for t in self.ctypes)
+        self._masks = tuple((1 << (8 * _SIZES[t])) - 1 for t in self.ctypes)
+        self._bin_body = struct.Struct("<B" + "".join(_UNSIGNED[_SIZES[t]] for t in self.ctypes))
         if self.payload_len > 255:
             raise FirmwareConfigError("logger: binary payload longer than 255 bytes")
         self.max_record_len = (
@@ -119,10 +124,9 @@ class FlightLogger:
                 f"logger: {len(vals)} values for a {len(self.ctypes)}-field layout"
             )
         if self.form == "bin":
-            payload = bytearray()
-            for v, t in zip(vals, self.ctypes, strict=True):
-                payload += (v & ((1 << (8 * _SIZES[t])) - 1)).to_bytes(_SIZES[t], "little")
-            body = bytes((self.payload_len,)) + payload
+            # each value wrapped to its ctype's width (as C stores it), then packed unsigned
+            body = self._bin_body.pack(self.payload_len,
+                                       *[v & m for v, m in zip(vals, self._masks, strict=True)])
             crc = 0
             table = _CRC
             for b in body:

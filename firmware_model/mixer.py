@@ -34,17 +34,19 @@ avr-gcc + simavr (tools/avr/bench_mixer.c, `python3 -m tools.avr_calibrate --ker
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Final
 
 from firmware_model.cycles import CycleMeter
 from firmware_model.errors import FirmwareConfigError
+from firmware_model.records import Record
 
 __all__ = ["MixerConfig", "MixerOutput", "mix", "mv_to_compare", "Mixer", "MIX_OPS",
            "MIX_DISARMED_OPS", "COMPARE_Q"]
 
-COMPARE_Q = 16
+COMPARE_Q: Final = 16
 
 # Mixing signs (roll, pitch, yaw) per motor 1..4, from eq. 11.13.
-MIX_SIGNS: tuple[tuple[int, int, int], ...] = ((-1, 1, 1), (1, 1, -1), (1, -1, 1), (-1, -1, -1))
+MIX_SIGNS: Final[tuple[tuple[int, int, int], ...]] = ((-1, 1, 1), (1, 1, -1), (1, -1, 1), (-1, -1, -1))
 
 
 @dataclass(frozen=True)
@@ -65,14 +67,17 @@ class MixerConfig:
         return ((256 << COMPARE_Q) + v // 2) // v
 
 
-@dataclass(frozen=True)
-class MixerOutput:
+class MixerOutput(Record):
     """Motor commands in mV (after saturation), compare values 0..255, and what clipped."""
 
-    motor_mv: tuple[int, int, int, int]
-    compare: tuple[int, int, int, int]
-    throttle_mv: int  # after "reduce throttle first" (int32_t: may go below 0)
-    saturated: bool
+    _fields = ("motor_mv", "compare", "throttle_mv", "saturated")
+
+    def __init__(self, motor_mv: tuple[int, int, int, int], compare: tuple[int, int, int, int],
+                 throttle_mv: int, saturated: bool) -> None:
+        self.motor_mv = motor_mv
+        self.compare = compare
+        self.throttle_mv = throttle_mv  # after "reduce throttle first" (int32_t: may go below 0)
+        self.saturated = saturated
 
 
 def mv_to_compare(mv: int, k_q16: int) -> int:
@@ -107,8 +112,8 @@ def mix(cfg: MixerConfig, throttle_mv: int, roll_mv: int, pitch_mv: int, yaw_mv:
 
 
 # AVR cost of one mix() call, armed and disarmed (the kernel-level ops measured on simavr).
-MIX_OPS: dict[str, int] = {"mix": 1}
-MIX_DISARMED_OPS: dict[str, int] = {"mix_disarmed": 1}
+MIX_OPS: Final[dict[str, int]] = {"mix": 1}
+MIX_DISARMED_OPS: Final[dict[str, int]] = {"mix_disarmed": 1}
 
 
 class Mixer:

@@ -45,10 +45,12 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from fractions import Fraction
+from typing import Final
 
 from firmware_model.cycles import CostTable, CycleMeter
 from firmware_model.errors import FirmwareConfigError
 from firmware_model.fixedpoint import sat_sym, to_s16, to_s32
+from firmware_model.records import Record
 
 __all__ = [
     "KP_FRAC_BITS",
@@ -72,17 +74,17 @@ __all__ = [
     "pid_error_bound_mv",
 ]
 
-KP_FRAC_BITS = 16
-KI_FRAC_BITS = 20
-KD_FRAC_BITS = 16
-I_FRAC_BITS = KI_FRAC_BITS
-ERROR_LIMIT_CDEG = 18000
-RATE_LIMIT_MRAD_S = 32767
+KP_FRAC_BITS: Final = 16
+KI_FRAC_BITS: Final = 20
+KD_FRAC_BITS: Final = 16
+I_FRAC_BITS: Final = KI_FRAC_BITS
+ERROR_LIMIT_CDEG: Final = 18000
+RATE_LIMIT_MRAD_S: Final = 32767
 
 # pi to 36 digits: the rational stand-in for M_PI in the constant folding (error < 1e-35).
-PI = Fraction("3.14159265358979323846264338327950288")
+PI: Final = Fraction("3.14159265358979323846264338327950288")
 
-_S32_MAX = 0x7FFF_FFFF
+_S32_MAX: Final = 0x7FFF_FFFF
 
 
 @dataclass(frozen=True)
@@ -118,15 +120,18 @@ class PidLimits:
             raise FirmwareConfigError(f"out_limit_mv {self.out_limit_mv} outside 1..32767 mV")
 
 
-@dataclass(frozen=True)
-class PidState:
+class PidState(Record):
     """State after a step: integral accumulator (Q20 mV) and the logged terms (mV, s16)."""
 
-    i_acc: int = 0
-    p_mv: int = 0
-    i_mv: int = 0
-    d_mv: int = 0
-    u_mv: int = 0
+    _fields = ("i_acc", "p_mv", "i_mv", "d_mv", "u_mv")
+
+    def __init__(self, i_acc: int = 0, p_mv: int = 0, i_mv: int = 0, d_mv: int = 0,
+                 u_mv: int = 0) -> None:
+        self.i_acc = i_acc
+        self.p_mv = p_mv
+        self.i_mv = i_mv
+        self.d_mv = d_mv
+        self.u_mv = u_mv
 
     def negated(self) -> PidState:
         """The mirror state (every term negated): for symmetry checks."""
@@ -260,8 +265,8 @@ def pid_error_bound_mv(n_steps: int, max_error_cdeg: int, max_rate_mrad_s: int) 
 # What one pid_step costs on the AVR: the kernel-level ops measured on avr-gcc + simavr
 # (tools/avr/bench_pid.c, `python3 -m tools.avr_calibrate --kernels`), one per path: the
 # clamped error (roll, pitch) and the wrapped heading error (yaw, its while loops).
-PID_STEP_OPS: dict[str, int] = {"pid_step": 1}
-PID_STEP_WRAP_OPS: dict[str, int] = {"pid_step_wrap": 1}
+PID_STEP_OPS: Final[dict[str, int]] = {"pid_step": 1}
+PID_STEP_WRAP_OPS: Final[dict[str, int]] = {"pid_step_wrap": 1}
 
 
 class PidAxis:

@@ -18,15 +18,17 @@ feel is left to the transmitter [UNCONFIRMED: the chapter does not say].
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Final
 
 from firmware_model.errors import FirmwareConfigError
+from firmware_model.records import Record
 
 __all__ = ["SetpointConfig", "Setpoints", "StickMapper", "YAW_Q"]
 
-_Q = 16
-YAW_Q = 15  # 36000 cdeg << 15 still fits in s32
-_HALF_TURN = 18000 << YAW_Q
-_FULL_TURN = 36000 << YAW_Q
+_Q: Final = 16
+YAW_Q: Final = 15  # 36000 cdeg << 15 still fits in s32
+_HALF_TURN: Final = 18000 << YAW_Q
+_FULL_TURN: Final = 36000 << YAW_Q
 
 
 @dataclass(frozen=True)
@@ -64,14 +66,16 @@ class SetpointConfig:
             raise FirmwareConfigError(f"throttle_max_mv {self.throttle_max_mv} outside 1..5000")
 
 
-@dataclass(frozen=True)
-class Setpoints:
+class Setpoints(Record):
     """One loop's setpoints: angles in cdeg (s16), throttle base command in mV."""
 
-    roll_cdeg: int
-    pitch_cdeg: int
-    yaw_cdeg: int
-    throttle_mv: int
+    _fields = ("roll_cdeg", "pitch_cdeg", "yaw_cdeg", "throttle_mv")
+
+    def __init__(self, roll_cdeg: int, pitch_cdeg: int, yaw_cdeg: int, throttle_mv: int) -> None:
+        self.roll_cdeg = roll_cdeg
+        self.pitch_cdeg = pitch_cdeg
+        self.yaw_cdeg = yaw_cdeg
+        self.throttle_mv = throttle_mv
 
 
 def _div_round(n: int, d: int) -> int:

@@ -24,6 +24,7 @@ from __future__ import annotations
 
 from bisect import bisect_right
 from dataclasses import dataclass
+from typing import Final
 
 from firmware_model.errors import FirmwareConfigError
 
@@ -36,7 +37,7 @@ __all__ = [
     "PwmChannel",
 ]
 
-TIMER_REGISTERS: dict[str, int] = {
+TIMER_REGISTERS: Final[dict[str, int]] = {
     "TIFR0": 0x35, "TIFR1": 0x36, "TIFR2": 0x37,
     "TCCR0A": 0x44, "TCCR0B": 0x45, "TCNT0": 0x46, "OCR0A": 0x47, "OCR0B": 0x48,
     "TIMSK0": 0x6E, "TIMSK1": 0x6F, "TIMSK2": 0x70,
@@ -44,7 +45,7 @@ TIMER_REGISTERS: dict[str, int] = {
     "ICR1L": 0x86, "ICR1H": 0x87, "OCR1AL": 0x88, "OCR1AH": 0x89,
     "TCCR2A": 0xB0, "TCCR2B": 0xB1, "TCNT2": 0xB2, "OCR2A": 0xB3, "OCR2B": 0xB4,
 }
-TIMER_BITS: dict[str, tuple[str, int]] = {
+TIMER_BITS: Final[dict[str, tuple[str, int]]] = {
     "ICNC1": ("TCCR1B", 7), "ICES1": ("TCCR1B", 6), "CS11": ("TCCR1B", 1),
     "ICIE1": ("TIMSK1", 5), "OCIE1A": ("TIMSK1", 1), "ICF1": ("TIFR1", 5), "OCF1A": ("TIFR1", 1),
     "COM0A1": ("TCCR0A", 7), "COM0B1": ("TCCR0A", 5), "WGM01": ("TCCR0A", 1),
@@ -63,16 +64,16 @@ class PwmChannel:
     pin: str
 
 
-PWM_CHANNELS: tuple[PwmChannel, ...] = (
+PWM_CHANNELS: Final[tuple[PwmChannel, ...]] = (
     PwmChannel(1, "OCR0A", "PD6"),
     PwmChannel(2, "OCR0B", "PD5"),
     PwmChannel(3, "OCR2A", "PB3"),
     PwmChannel(4, "OCR2B", "PD3"),
 )
 
-_PRESCALERS_T1 = (1, 8, 64, 256, 1024)
-_PRESCALERS_T0_T2 = (1, 8, 64, 256, 1024)  # Timer2 also has 32 and 128; Timer0 does not
-_NOISE_CANCELER_CYCLES = 4
+_PRESCALERS_T1: Final = (1, 8, 64, 256, 1024)
+_PRESCALERS_T0_T2: Final = (1, 8, 64, 256, 1024)  # Timer2 also has 32 and 128; Timer0 does not
+_NOISE_CANCELER_CYCLES: Final = 4
 
 
 class Timer1Capture:

@@ -25,25 +25,26 @@ caller (firmware_model/flight.py, firmware_model/interrupts.py); this class hold
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Final
 
 from firmware_model.errors import FirmwareConfigError
 
 __all__ = ["REGISTERS", "BITS", "UsartSetting", "usart_setting_for", "Usart0", "BITS_PER_FRAME", "RX_FIFO_DEPTH"]
 
 # Register addresses (data space) and bit positions, ATmega328P datasheet / avr-libc iom328p.h.
-REGISTERS: dict[str, int] = {
+REGISTERS: Final[dict[str, int]] = {
     "UCSR0A": 0xC0, "UCSR0B": 0xC1, "UCSR0C": 0xC2, "UBRR0L": 0xC4, "UBRR0H": 0xC5, "UDR0": 0xC6,
 }
-BITS: dict[str, tuple[str, int]] = {
+BITS: Final[dict[str, tuple[str, int]]] = {
     "RXC0": ("UCSR0A", 7), "TXC0": ("UCSR0A", 6), "UDRE0": ("UCSR0A", 5), "FE0": ("UCSR0A", 4),
     "DOR0": ("UCSR0A", 3), "UPE0": ("UCSR0A", 2), "U2X0": ("UCSR0A", 1), "MPCM0": ("UCSR0A", 0),
     "RXCIE0": ("UCSR0B", 7), "TXCIE0": ("UCSR0B", 6), "UDRIE0": ("UCSR0B", 5),
     "RXEN0": ("UCSR0B", 4), "TXEN0": ("UCSR0B", 3),
     "UCSZ01": ("UCSR0C", 2), "UCSZ00": ("UCSR0C", 1),
 }
-BITS_PER_FRAME = 10  # 8N1: start + 8 data + stop
-_UBRR_MAX = 4095
-RX_FIFO_DEPTH = 2  # UDR0 receive buffer: two bytes (datasheet "USART Receiver")
+BITS_PER_FRAME: Final = 10  # 8N1: start + 8 data + stop
+_UBRR_MAX: Final = 4095
+RX_FIFO_DEPTH: Final = 2  # UDR0 receive buffer: two bytes (datasheet "USART Receiver")
 
 
 @dataclass(frozen=True)

@@ -43,10 +43,11 @@ from __future__ import annotations
 
 import struct
 from binascii import crc_hqx
-from dataclasses import dataclass
+from typing import Final
 
 from firmware_model.cycles import CostTable
 from firmware_model.errors import FirmwareConfigError
+from firmware_model.records import Record
 
 __all__ = [
     "ImuSample",
@@ -57,35 +58,38 @@ __all__ = [
     "binary_layout_for",
 ]
 
-SYNC = 0xFA
+SYNC: Final = 0xFA
 # Common group field sizes by bit (WIRE_FORMATS §1.1 table [VNLIB BinaryGroupLengths]).
-COMMON_FIELD_SIZES: tuple[int, ...] = (8, 8, 8, 12, 16, 12, 24, 12, 12, 24, 20, 28, 2, 4, 8)
+COMMON_FIELD_SIZES: Final[tuple[int, ...]] = (8, 8, 8, 12, 16, 12, 24, 12, 12, 24, 20, 28, 2, 4, 8)
 _YPR_BIT, _RATE_BIT, _ACCEL_BIT = 3, 5, 8
-SCALE_CDEG = 100  # deg -> cdeg
-SCALE_MRAD = 1000  # rad/s -> mrad/s
-SCALE_CM = 100  # m/s^2 -> cm/s^2
+SCALE_CDEG: Final = 100  # deg -> cdeg
+SCALE_MRAD: Final = 1000  # rad/s -> mrad/s
+SCALE_CM: Final = 100  # m/s^2 -> cm/s^2
 _S16_MIN, _S16_MAX = -32768, 32767
-ASCII_MAX_LEN = 160
+ASCII_MAX_LEN: Final = 160
 
 
-@dataclass(frozen=True, slots=True)
-class ImuSample:
+class ImuSample(Record):
     """One received IMU packet in firmware units (see module docstring)."""
 
-    yaw: int
-    pitch: int
-    roll: int
-    p: int
-    q: int
-    r: int
-    ax: int
-    ay: int
-    az: int
+    _fields = ("yaw", "pitch", "roll", "p", "q", "r", "ax", "ay", "az")
+
+    def __init__(self, yaw: int, pitch: int, roll: int, p: int, q: int, r: int, ax: int, ay: int,
+                 az: int) -> None:
+        self.yaw = yaw
+        self.pitch = pitch
+        self.roll = roll
+        self.p = p
+        self.q = q
+        self.r = r
+        self.ax = ax
+        self.ay = ay
+        self.az = az
 
 
 # How __mulsf3 + __fixsfsi run on a field (the cost classes of `float32_convert`).
 FIELD_ZERO, FIELD_SUBNORMAL, FIELD_TINY, FIELD_NORMAL, FIELD_BIG, FIELD_MUL_OVF, FIELD_NAN_INF = range(7)
-_INT32_MIN_SAT16 = _S16_MIN  # sat16(INT32_MIN): __fixsfsi's answer for NaN, inf, |x| >= 2^31
+_INT32_MIN_SAT16: Final = _S16_MIN  # sat16(INT32_MIN): __fixsfsi's answer for NaN, inf, |x| >= 2^31
 
 
 def float32_convert(bits: int, scale: int) -> tuple[int, int, int]:
@@ -161,7 +165,7 @@ def binary_layout_for(groups: int, fields: int) -> tuple[bytes, int, dict[int, i
 
 
 # Product exponents (biased) of a normal field that __fixsfsi converts by shifting: 1 <= |x| < 2^31.
-_NORMAL_EXPS = range(127, 127 + 31)
+_NORMAL_EXPS: Final = range(127, 127 + 31)
 
 
 class Vn100BinaryReceiver:
@@ -336,14 +340,14 @@ class Vn100BinaryReceiver:
         return ImuSample(*vals), cycles
 
 
-_UNPACK3 = struct.Struct("<3I").unpack_from
+_UNPACK3: Final = struct.Struct("<3I").unpack_from
 
 
-_HEX = {c: i for i, c in enumerate(b"0123456789ABCDEF")}
+_HEX: Final = {c: i for i, c in enumerate(b"0123456789ABCDEF")}
 _HEX.update({c: i + 10 for i, c in enumerate(b"abcdef")})
 # $VNYMR field scales (yaw, pitch, roll deg; mag Gauss (kept in mGauss, unused); accel m/s^2;
 # gyro rad/s), as decimal digits kept after the point: 10**k = scale.
-_YMR_DIGITS = (2, 2, 2, 3, 3, 3, 2, 2, 2, 3, 3, 3)
+_YMR_DIGITS: Final = (2, 2, 2, 3, 3, 3, 2, 2, 2, 3, 3, 3)
 
 
 class Vn100AsciiReceiver:

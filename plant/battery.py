@@ -15,8 +15,9 @@ from __future__ import annotations
 
 import bisect
 from collections.abc import Sequence
+from typing import Final
 
-COULOMBS_PER_MAH = 3.6
+COULOMBS_PER_MAH: Final = 3.6
 
 
 def open_circuit_voltage_v(soc: float, table_soc: Sequence[float], table_v: Sequence[float]) -> float:

@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from typing import Final
 
 import numpy as np
 
@@ -34,9 +35,9 @@ from plant.errors import StateError
 from plant.params import VehicleParams
 
 # Order of the 12-element state of `derivatives()` (NED m, body m/s, rad, body rad/s).
-STATE_NAMES = ("x", "y", "z", "u", "v", "w", "phi", "theta", "psi", "p", "q", "r")
+STATE_NAMES: Final = ("x", "y", "z", "u", "v", "w", "phi", "theta", "psi", "p", "q", "r")
 
-SQRT2_2 = math.sqrt(2.0) / 2.0
+SQRT2_2: Final = math.sqrt(2.0) / 2.0
 
 
 def _vector(name: str, value: object, size: int) -> np.ndarray:
@@ -81,7 +82,7 @@ def rotor_forces(omega: np.ndarray, params: VehicleParams) -> tuple[np.ndarray, 
     return params.rotor.k_t * omega**2, params.rotor.k_q * omega**2
 
 
-SPIN_CONVENTIONS = {"as_printed": 1.0, "eq_11_13": -1.0}  # sign of the J_r terms of 11.15/11.16
+SPIN_CONVENTIONS: Final = {"as_printed": 1.0, "eq_11_13": -1.0}  # sign of the J_r terms of 11.15/11.16
 
 
 def spin_sign(spin: str) -> float:

@@ -1,13 +1,15 @@
 """The simulator's derivative on plain floats: eqs 11.1-11.17 + battery, quaternion attitude.
 
-One closure computes the whole 18-float state derivative used by the RK4 stepper
-(plant/simulator.py), with no numpy and no per-call allocation beyond the returned tuple:
+`FastPlantModel` holds one vehicle's constants and computes the whole 18-float state
+derivative used by the RK4 stepper (plant/simulator.py), with no numpy and no allocation
+beyond the returned tuples:
 
-- supply: the loaded cell voltage, battery current and rotor accelerations (eq 11.17), the
-  exact linear solve of plant/power.py unrolled for the usual regime (every motor driven above
-  delta* and drawing current); any other regime falls back to plant/power.py's general solve;
-- rigid body: eqs 11.1-11.16 exactly as `plant.dynamics.derivatives` has them, on a quaternion
-  (w, x, y, z), plus an external NED force and body moment (wind).
+- supply (`FastPlantModel.supply`): the loaded cell voltage, battery current and rotor
+  accelerations (eq 11.17), the exact linear solve of plant/power.py unrolled for the two usual
+  regimes (every motor driven above delta* and drawing current; every motor off, its duty 0);
+  any other regime falls back to plant/power.py's general solve;
+- rigid body (`FastPlantModel.rates`): eqs 11.1-11.16 exactly as `plant.dynamics.derivatives`
+  has them, on a quaternion (w, x, y, z), plus an external NED force and body moment (wind).
 
 Tests hold the rigid-body part equal to the reference `derivatives()` to 1e-12 and the supply
 part equal to plant/power.py.
@@ -16,6 +18,12 @@ State layout, FAST_STATE_NAMES: NED position (3, m), body velocity (3, m/s), qua
 (4), body rates (3, rad/s), rotor speeds (4, rad/s), state of charge (1).
 Inputs tuple, FAST_INPUT_NAMES: MOSFET duties (4, 0..1), motor drives = health * duty (4), NED
 external force (3, N), body external moment (3, N m), landed flag (1: rigid body frozen).
+
+Typing (the module is meant to be compiled with mypyc, which checks annotations at run
+time): the stepper's entry points take and return fixed-length tuples of floats (`FastInputs`,
+`FastRates`, `SupplyOut`), which mypyc passes unboxed; `FastPlantModel.derivative`, the
+function that `make_fast_plant_derivative` returns, accepts any sequence of numbers and
+converts.
 """
 
 from __future__ import annotations
@@ -23,117 +31,185 @@ from __future__ import annotations
 import bisect
 import math
 from collections.abc import Callable, Sequence
+from typing import Any, Final
 
 from plant.battery import COULOMBS_PER_MAH
 from plant.dynamics import spin_sign
 from plant.params import VehicleParams
 from plant.power import make_supply_solver
 
-FAST_STATE_NAMES = (
+FAST_STATE_NAMES: Final = (
     "x", "y", "z", "u", "v", "w", "qw", "qx", "qy", "qz", "p", "q", "r",
     "omega1", "omega2", "omega3", "omega4", "soc",
 )  # fmt: skip
-FAST_INPUT_NAMES = (
+FAST_INPUT_NAMES: Final = (
     "duty1", "duty2", "duty3", "duty4", "drive1", "drive2", "drive3", "drive4",
     "fx_ned", "fy_ned", "fz_ned", "mx_body", "my_body", "mz_body", "landed",
 )  # fmt: skip
 
-FastDerivative = Callable[[Sequence[float], tuple], tuple[float, ...]]
+# FAST_INPUT_NAMES: 14 floats and the landed flag
+FastInputs = tuple[
+    float, float, float, float, float, float, float, float,
+    float, float, float, float, float, float, bool,
+]  # fmt: skip
+# d/dt of the FAST_STATE_NAMES, in that order
+FastRates = tuple[
+    float, float, float, float, float, float, float, float, float,
+    float, float, float, float, float, float, float, float, float,
+]  # fmt: skip
+# (V_bat in V, I_bat in A, Omega_dot x4 in rad/s^2)
+SupplyOut = tuple[float, float, float, float, float, float]
+
+FastDerivative = Callable[[Sequence[float], tuple[Any, ...]], tuple[float, ...]]
 
 
-def make_fast_plant_derivative(
-    params: VehicleParams, fixed_supply_v: float | None = None, spin: str = "as_printed"
-) -> FastDerivative:
-    """Build f(s, inputs) -> 18 derivatives, for a battery (default) or an ideal supply.
+class FastPlantModel:
+    """One vehicle's derivative on plain floats, for a battery or an ideal supply.
 
-    `spin` is `plant.dynamics`'s rotor spin convention for the J_r moment terms.
+    FastPlantModel(params, fixed_supply_v=None, spin="as_printed"): `fixed_supply_v` replaces
+    the cell by an ideal source of that voltage (V); `spin` is `plant.dynamics`'s rotor spin
+    convention for the J_r moment terms.
     """
-    rb, ro, mo, ba = params.rigid_body, params.rotor, params.motor, params.battery
-    j_r_moment = ro.j_r_kg_m2 * spin_sign(spin)
-    inv_m = 1.0 / rb.mass_kg
-    g = params.environment.gravity_m_s2
-    jxx, jyy, jzz = rb.jxx_kg_m2, rb.jyy_kg_m2, rb.jzz_kg_m2
-    inv_jxx, inv_jyy, inv_jzz = 1.0 / jxx, 1.0 / jyy, 1.0 / jzz
-    k_t, k_q, j_r = ro.k_t, ro.k_q, ro.j_r_kg_m2
-    lever = math.sqrt(2.0) / 2.0 * rb.arm_length_m
-    k_m = mo.k_m_rad_s_per_v
-    inv_tm = 1.0 / mo.t_m_s
-    km_tm = k_m * inv_tm
-    off = mo.delta_offset_v
-    km_off = k_m * off
-    i0 = mo.no_load_current_a
-    kt_motor = mo.k_t_nm_per_a
-    j_kt = j_r / kt_motor
-    kq_kt = k_q / kt_motor
-    i_av = ba.avionics_current_a
-    soc_gain = -1.0 / (ba.usable_capacity_fraction * ba.capacity_mah * COULOMBS_PER_MAH)
-    tab_s = ba.ocv_soc
-    tab_v = ba.ocv_v
-    v_full = tab_v[-1]
-    fixed = fixed_supply_v is not None
-    r_int = 0.0 if fixed else ba.internal_resistance_ohm
-    general = make_supply_solver(params)
-    zero13 = (0.0,) * 13
 
-    def f(s: Sequence[float], inputs: tuple) -> tuple[float, ...]:
-        d1, d2, d3, d4, a1, a2, a3, a4, fx, fy, fz, mx, my, mz, landed = inputs
-        w1, w2, w3, w4, soc = s[13], s[14], s[15], s[16], s[17]
-        # --- supply (plant/power.py, unrolled) ---
-        if fixed:
-            ocv = fixed_supply_v
-            soc_dot = 0.0
+    def __init__(
+        self, params: VehicleParams, fixed_supply_v: float | None = None, spin: str = "as_printed"
+    ) -> None:
+        rb, ro, mo, ba = params.rigid_body, params.rotor, params.motor, params.battery
+        self.j_r_moment: float = ro.j_r_kg_m2 * spin_sign(spin)
+        self.inv_m: float = 1.0 / rb.mass_kg
+        self.g: float = params.environment.gravity_m_s2
+        self.jxx: float = rb.jxx_kg_m2
+        self.jyy: float = rb.jyy_kg_m2
+        self.jzz: float = rb.jzz_kg_m2
+        self.inv_jxx: float = 1.0 / rb.jxx_kg_m2
+        self.inv_jyy: float = 1.0 / rb.jyy_kg_m2
+        self.inv_jzz: float = 1.0 / rb.jzz_kg_m2
+        self.k_t: float = ro.k_t
+        self.k_q: float = ro.k_q
+        self.lever: float = math.sqrt(2.0) / 2.0 * rb.arm_length_m
+        self.k_m: float = mo.k_m_rad_s_per_v
+        self.inv_tm: float = 1.0 / mo.t_m_s
+        self.km_tm: float = mo.k_m_rad_s_per_v * self.inv_tm
+        self.off: float = mo.delta_offset_v
+        self.km_off: float = mo.k_m_rad_s_per_v * mo.delta_offset_v
+        self.i0: float = mo.no_load_current_a
+        self.j_kt: float = ro.j_r_kg_m2 / mo.k_t_nm_per_a
+        self.kq_kt: float = ro.k_q / mo.k_t_nm_per_a
+        self.i_av: float = ba.avionics_current_a
+        self.soc_gain: float = -1.0 / (
+            ba.usable_capacity_fraction * ba.capacity_mah * COULOMBS_PER_MAH
+        )
+        self.tab_s: list[float] = list(ba.ocv_soc)
+        self.tab_v: list[float] = list(ba.ocv_v)
+        self.v_full: float = ba.ocv_v[-1]
+        self.fixed: bool = fixed_supply_v is not None
+        self.fixed_v: float = fixed_supply_v if fixed_supply_v is not None else 0.0
+        self.r_int: float = 0.0 if fixed_supply_v is not None else ba.internal_resistance_ohm
+        self.general = make_supply_solver(params)
+
+    def supply(
+        self, soc: float, w1: float, w2: float, w3: float, w4: float,
+        d1: float, d2: float, d3: float, d4: float, a1: float, a2: float, a3: float, a4: float,
+    ) -> SupplyOut:  # fmt: skip
+        """(V_bat, I_bat, Omega_dot x4) at state of charge `soc`, rotor speeds w1..w4 (rad/s),
+        duties d1..d4 and drives a1..a4 (plant/power.py's arguments; SoC unused on a fixed
+        supply). At SoC <= 0 the cell's protection is open: no voltage, no current."""
+        inv_tm = self.inv_tm
+        if self.fixed:
+            ocv = self.fixed_v
         elif soc <= 0.0:
-            ocv = -1.0  # protection open: no supply at all
+            return (0.0, 0.0, -w1 * inv_tm, -w2 * inv_tm, -w3 * inv_tm, -w4 * inv_tm)
         elif soc >= 1.0:
-            ocv = v_full
+            ocv = self.v_full
         else:
+            tab_s = self.tab_s
+            tab_v = self.tab_v
             k = bisect.bisect_right(tab_s, soc)
             s0 = tab_s[k - 1]
             v0 = tab_v[k - 1]
             ocv = v0 + (tab_v[k] - v0) * (soc - s0) / (tab_s[k] - s0)
-        if ocv < 0.0:
-            v_bat = i_bat = 0.0
-            wd1, wd2, wd3, wd4 = -w1 * inv_tm, -w2 * inv_tm, -w3 * inv_tm, -w4 * inv_tm
-            soc_dot = 0.0
-        else:
-            ok = d1 > 0.0 and d2 > 0.0 and d3 > 0.0 and d4 > 0.0
-            if ok:
-                a_sum = i_av + (
-                    d1 * (i0 + kq_kt * w1 * w1 - j_kt * (km_off + w1) * inv_tm)
-                    + d2 * (i0 + kq_kt * w2 * w2 - j_kt * (km_off + w2) * inv_tm)
-                    + d3 * (i0 + kq_kt * w3 * w3 - j_kt * (km_off + w3) * inv_tm)
-                    + d4 * (i0 + kq_kt * w4 * w4 - j_kt * (km_off + w4) * inv_tm)
-                )
-                b_sum = j_kt * km_tm * (d1 * a1 + d2 * a2 + d3 * a3 + d4 * a4)
-                v_bat = (ocv - r_int * a_sum) / (1.0 + r_int * b_sum)
-                wd1 = (k_m * (a1 * v_bat - off) - w1) * inv_tm
-                wd2 = (k_m * (a2 * v_bat - off) - w2) * inv_tm
-                wd3 = (k_m * (a3 * v_bat - off) - w3) * inv_tm
-                wd4 = (k_m * (a4 * v_bat - off) - w4) * inv_tm
-                ok = (
-                    v_bat > 0.0
-                    and a1 * v_bat > off
-                    and a2 * v_bat > off
-                    and a3 * v_bat > off
-                    and a4 * v_bat > off
-                    and i0 + kq_kt * w1 * w1 + j_kt * wd1 > 0.0
-                    and i0 + kq_kt * w2 * w2 + j_kt * wd2 > 0.0
-                    and i0 + kq_kt * w3 * w3 + j_kt * wd3 > 0.0
-                    and i0 + kq_kt * w4 * w4 + j_kt * wd4 > 0.0
-                )
-                i_bat = a_sum + b_sum * v_bat
-            if not ok:
-                v_bat, i_bat, wd1, wd2, wd3, wd4 = general(
-                    ocv, r_int, (w1, w2, w3, w4), (d1, d2, d3, d4), (a1, a2, a3, a4)
-                )
-            if not fixed:
-                soc_dot = soc_gain * i_bat
+        if ocv < 0.0:  # an ideal supply set below 0 V: nothing drives the motors
+            return (0.0, 0.0, -w1 * inv_tm, -w2 * inv_tm, -w3 * inv_tm, -w4 * inv_tm)
+        r_int = self.r_int
+        if d1 > 0.0 and d2 > 0.0 and d3 > 0.0 and d4 > 0.0:
+            # every motor conducting and driven (the flying regime), then check the guess
+            k_m = self.k_m
+            off = self.off
+            i0 = self.i0
+            kq_kt = self.kq_kt
+            j_kt = self.j_kt
+            km_off = self.km_off
+            c1 = i0 + kq_kt * w1 * w1
+            c2 = i0 + kq_kt * w2 * w2
+            c3 = i0 + kq_kt * w3 * w3
+            c4 = i0 + kq_kt * w4 * w4
+            a_sum = self.i_av + (
+                d1 * (c1 - j_kt * (km_off + w1) * inv_tm)
+                + d2 * (c2 - j_kt * (km_off + w2) * inv_tm)
+                + d3 * (c3 - j_kt * (km_off + w3) * inv_tm)
+                + d4 * (c4 - j_kt * (km_off + w4) * inv_tm)
+            )
+            b_sum = j_kt * self.km_tm * (d1 * a1 + d2 * a2 + d3 * a3 + d4 * a4)
+            v_bat = (ocv - r_int * a_sum) / (1.0 + r_int * b_sum)
+            e1 = a1 * v_bat
+            e2 = a2 * v_bat
+            e3 = a3 * v_bat
+            e4 = a4 * v_bat
+            wd1 = (k_m * (e1 - off) - w1) * inv_tm
+            wd2 = (k_m * (e2 - off) - w2) * inv_tm
+            wd3 = (k_m * (e3 - off) - w3) * inv_tm
+            wd4 = (k_m * (e4 - off) - w4) * inv_tm
+            if (
+                v_bat > 0.0
+                and e1 > off
+                and e2 > off
+                and e3 > off
+                and e4 > off
+                and c1 + j_kt * wd1 > 0.0
+                and c2 + j_kt * wd2 > 0.0
+                and c3 + j_kt * wd3 > 0.0
+                and c4 + j_kt * wd4 > 0.0
+            ):
+                return (v_bat, a_sum + b_sum * v_bat, wd1, wd2, wd3, wd4)
+        elif (
+            d1 == 0.0 and d2 == 0.0 and d3 == 0.0 and d4 == 0.0
+            and a1 <= 0.0 and a2 <= 0.0 and a3 <= 0.0 and a4 <= 0.0
+        ):  # fmt: skip
+            # every motor off (disarmed): only the avionics draw; plant/power.py's solve in
+            # this regime, term for term
+            v_bat = ocv - r_int * self.i_av  # (OCV - R I_av) / (1 + R 0)
+            if v_bat < 0.0:
+                v_bat = 0.0
+            return (
+                v_bat,
+                self.i_av,
+                (0.0 - w1) * inv_tm,
+                (0.0 - w2) * inv_tm,
+                (0.0 - w3) * inv_tm,
+                (0.0 - w4) * inv_tm,
+            )
+        v_bat, i_bat, wd1, wd2, wd3, wd4 = self.general(
+            ocv, r_int, (w1, w2, w3, w4), (d1, d2, d3, d4), (a1, a2, a3, a4)
+        )
+        return (v_bat, i_bat, wd1, wd2, wd3, wd4)
+
+    def rates(
+        self, u: float, v: float, w: float, qw: float, qx: float, qy: float, qz: float,
+        p: float, q: float, r: float, w1: float, w2: float, w3: float, w4: float, soc: float,
+        inputs: FastInputs,
+    ) -> FastRates:  # fmt: skip
+        """d/dt of the FAST_STATE_NAMES at the state given by its components (the position is
+        not needed), with the step's `inputs` (FAST_INPUT_NAMES)."""
+        d1, d2, d3, d4, a1, a2, a3, a4, fx, fy, fz, mx, my, mz, landed = inputs
+        # --- supply (plant/power.py, unrolled) ---
+        v_bat, i_bat, wd1, wd2, wd3, wd4 = self.supply(
+            soc, w1, w2, w3, w4, d1, d2, d3, d4, a1, a2, a3, a4
+        )
+        soc_dot = 0.0 if self.fixed or soc <= 0.0 else self.soc_gain * i_bat
         if landed:
-            return (*zero13, wd1, wd2, wd3, wd4, soc_dot)
+            return (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0,
+                    wd1, wd2, wd3, wd4, soc_dot)  # fmt: skip
         # --- rigid body, eqs 11.1-11.16 on a quaternion ---
-        u, v, w = s[3], s[4], s[5]
-        qw, qx, qy, qz = s[6], s[7], s[8], s[9]
-        p, q, r = s[10], s[11], s[12]
         r00 = 1.0 - 2.0 * (qy * qy + qz * qz)
         r01 = 2.0 * (qx * qy - qw * qz)
         r02 = 2.0 * (qx * qz + qw * qy)
@@ -144,12 +220,18 @@ def make_fast_plant_derivative(
         r20 = 2.0 * (qx * qz - qw * qy)
         r21 = 2.0 * (qy * qz + qw * qx)
         r22 = 1.0 - 2.0 * (qx * qx + qy * qy)
+        k_t = self.k_t
         s1, s2, s3, s4 = w1 * w1, w2 * w2, w3 * w3, w4 * w4
         t1, t2, t3, t4 = k_t * s1, k_t * s2, k_t * s3, k_t * s4
+        lever = self.lever
+        j_r_moment = self.j_r_moment
+        g = self.g
+        inv_m = self.inv_m
+        jxx, jyy, jzz = self.jxx, self.jyy, self.jzz
         w_sum = w1 - w2 + w3 - w4
         mxx = lever * (t2 + t3 - t1 - t4) - j_r_moment * q * w_sum + mx
         myy = lever * (t1 + t2 - t3 - t4) + j_r_moment * p * w_sum + my
-        mzz = k_q * (s1 - s2 + s3 - s4) - j_r_moment * (wd1 - wd2 + wd3 - wd4) + mz
+        mzz = self.k_q * (s1 - s2 + s3 - s4) - j_r_moment * (wd1 - wd2 + wd3 - wd4) + mz
         return (
             r00 * u + r01 * v + r02 * w,
             r10 * u + r11 * v + r12 * w,
@@ -162,9 +244,9 @@ def make_fast_plant_derivative(
             0.5 * (qw * p + qy * r - qz * q),
             0.5 * (qw * q - qx * r + qz * p),
             0.5 * (qw * r + qx * q - qy * p),
-            (mxx - (q * jzz * r - r * jyy * q)) * inv_jxx,
-            (myy - (r * jxx * p - p * jzz * r)) * inv_jyy,
-            (mzz - (p * jyy * q - q * jxx * p)) * inv_jzz,
+            (mxx - (q * jzz * r - r * jyy * q)) * self.inv_jxx,
+            (myy - (r * jxx * p - p * jzz * r)) * self.inv_jyy,
+            (mzz - (p * jyy * q - q * jxx * p)) * self.inv_jzz,
             wd1,
             wd2,
             wd3,
@@ -172,4 +254,26 @@ def make_fast_plant_derivative(
             soc_dot,
         )
 
-    return f
+    def derivative(self, s: Sequence[float], inputs: tuple[Any, ...]) -> tuple[float, ...]:
+        """f(s, inputs) -> the 18 derivatives, for a state and inputs as any numbers."""
+        d1, d2, d3, d4, a1, a2, a3, a4, fx, fy, fz, mx, my, mz, landed = inputs
+        held: FastInputs = (
+            float(d1), float(d2), float(d3), float(d4),
+            float(a1), float(a2), float(a3), float(a4),
+            float(fx), float(fy), float(fz), float(mx), float(my), float(mz), bool(landed),
+        )  # fmt: skip
+        return self.rates(
+            float(s[3]), float(s[4]), float(s[5]), float(s[6]), float(s[7]), float(s[8]),
+            float(s[9]), float(s[10]), float(s[11]), float(s[12]), float(s[13]),
+            float(s[14]), float(s[15]), float(s[16]), float(s[17]), held,
+        )  # fmt: skip
+
+
+def make_fast_plant_derivative(
+    params: VehicleParams, fixed_supply_v: float | None = None, spin: str = "as_printed"
+) -> FastDerivative:
+    """Build f(s, inputs) -> 18 derivatives, for a battery (default) or an ideal supply.
+
+    `spin` is `plant.dynamics`'s rotor spin convention for the J_r moment terms.
+    """
+    return FastPlantModel(params, fixed_supply_v, spin).derivative

@@ -7,12 +7,14 @@ through R_int (plant/battery.py). Both are linear in V while each motor's regime
 regime, the regime re-checked at that V, and the solve repeated until it is consistent (one pass
 in practice, a few when a motor crosses delta* or its current crosses zero).
 
-Plain floats and a closure over the constants: this runs four times per RK4 step.
+Plain floats and one object holding the constants: plant/fastpath.py runs its own unrolled copy
+of this solve in the usual regimes and falls back to this one in the others.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
+from typing import Final
 
 from plant.params import VehicleParams
 
@@ -21,7 +23,90 @@ SupplySolver = Callable[
     [float, float, Sequence[float], Sequence[float], Sequence[float]], tuple[float, ...]
 ]
 
-_MAX_REGIME_PASSES = 8
+_MAX_REGIME_PASSES: Final = 8
+
+
+class SupplyModel:
+    """The exact supply solve for one vehicle's motors and battery (constants precomputed)."""
+
+    def __init__(self, params: VehicleParams) -> None:
+        mo, ro = params.motor, params.rotor
+        self.k_m: float = mo.k_m_rad_s_per_v
+        self.off: float = mo.delta_offset_v
+        self.i0: float = mo.no_load_current_a
+        self.j_over_kt: float = ro.j_r_kg_m2 / mo.k_t_nm_per_a
+        self.kq_over_kt: float = ro.k_q / mo.k_t_nm_per_a
+        self.i_av: float = params.battery.avionics_current_a
+        self.km_tm: float = mo.k_m_rad_s_per_v / mo.t_m_s
+        self.inv_tm: float = 1.0 / mo.t_m_s
+
+    def solve(
+        self,
+        ocv_v: float,
+        r_int_ohm: float,
+        omegas: Sequence[float],
+        duties: Sequence[float],
+        drives: Sequence[float],
+    ) -> tuple[float, ...]:
+        """(V, I_bat in A, Omega_dot x4 in rad/s^2): see `make_supply_solver`."""
+        k_m = self.k_m
+        off = self.off
+        i0 = self.i0
+        j_over_kt = self.j_over_kt
+        kq_over_kt = self.kq_over_kt
+        km_tm = self.km_tm
+        inv_tm = self.inv_tm
+        ws = [float(omegas[0]), float(omegas[1]), float(omegas[2]), float(omegas[3])]
+        ds = [float(duties[0]), float(duties[1]), float(duties[2]), float(duties[3])]
+        als = [float(drives[0]), float(drives[1]), float(drives[2]), float(drives[3])]
+        # Regime guess: driven when its drive is non-zero, conducting when its duty is.
+        driven = [als[0] > 0.0, als[1] > 0.0, als[2] > 0.0, als[3] > 0.0]
+        conducting = [ds[0] > 0.0, ds[1] > 0.0, ds[2] > 0.0, ds[3] > 0.0]
+        v = ocv_v
+        for _ in range(_MAX_REGIME_PASSES):
+            a_sum = self.i_av
+            b_sum = 0.0
+            for k in range(4):
+                if not conducting[k]:
+                    continue
+                w = ws[k]
+                if driven[k]:
+                    alpha = km_tm * als[k]
+                    beta = -(k_m * off + w) * inv_tm
+                else:
+                    alpha = 0.0
+                    beta = -w * inv_tm
+                d = ds[k]
+                a_sum += d * (i0 + kq_over_kt * w * w + j_over_kt * beta)
+                b_sum += d * j_over_kt * alpha
+            v = (ocv_v - r_int_ohm * a_sum) / (1.0 + r_int_ohm * b_sum)
+            if v < 0.0:
+                v = 0.0
+            changed = False
+            for k in range(4):
+                now_driven = als[k] * v > off
+                w = ws[k]
+                if now_driven:
+                    wdot = (k_m * (als[k] * v - off) - w) * inv_tm
+                else:
+                    wdot = -w * inv_tm
+                now_conducting = ds[k] > 0.0 and (i0 + kq_over_kt * w * w + j_over_kt * wdot > 0.0)
+                if now_driven != driven[k] or now_conducting != conducting[k]:
+                    driven[k] = now_driven
+                    conducting[k] = now_conducting
+                    changed = True
+            if not changed:
+                break
+        # battery current summed motor by motor, and the rotor accelerations, at that V
+        i_bat = self.i_av
+        wd = [0.0, 0.0, 0.0, 0.0]
+        for k in range(4):
+            w = ws[k]
+            target = k_m * (als[k] * v - off) if als[k] * v > off else 0.0
+            wdot = (target - w) * inv_tm
+            wd[k] = wdot
+            i_bat += ds[k] * max(i0 + kq_over_kt * w * w + j_over_kt * wdot, 0.0)
+        return (v, i_bat, wd[0], wd[1], wd[2], wd[3])
 
 
 def make_supply_solver(params: VehicleParams) -> SupplySolver:
@@ -31,94 +116,4 @@ def make_supply_solver(params: VehicleParams) -> SupplySolver:
     an ideal supply), omegas (rad/s), duties (MOSFET on-fraction 0..1, what the battery sees),
     drives (health * duty, what the motor sees). Returns (V, I_bat in A, Omega_dot x4 in rad/s^2).
     """
-    mo, ro = params.motor, params.rotor
-    k_m = mo.k_m_rad_s_per_v
-    t_m = mo.t_m_s
-    off = mo.delta_offset_v
-    i0 = mo.no_load_current_a
-    j_over_kt = ro.j_r_kg_m2 / mo.k_t_nm_per_a
-    kq_over_kt = ro.k_q / mo.k_t_nm_per_a
-    i_av = params.battery.avionics_current_a
-    km_tm = k_m / t_m
-    inv_tm = 1.0 / t_m
-
-    def solve(
-        ocv_v: float,
-        r_int_ohm: float,
-        omegas: Sequence[float],
-        duties: Sequence[float],
-        drives: Sequence[float],
-    ) -> tuple[float, ...]:
-        # Regime guess: driven when its drive is non-zero, conducting when its duty is.
-        driven = [a > 0.0 for a in drives]
-        conducting = [d > 0.0 for d in duties]
-        v = ocv_v
-        for _ in range(_MAX_REGIME_PASSES):
-            a_sum = i_av
-            b_sum = 0.0
-            for k in range(4):
-                if not conducting[k]:
-                    continue
-                w = omegas[k]
-                if driven[k]:
-                    alpha = km_tm * drives[k]
-                    beta = -(k_m * off + w) * inv_tm
-                else:
-                    alpha = 0.0
-                    beta = -w * inv_tm
-                d = duties[k]
-                a_sum += d * (i0 + kq_over_kt * w * w + j_over_kt * beta)
-                b_sum += d * j_over_kt * alpha
-            v = (ocv_v - r_int_ohm * a_sum) / (1.0 + r_int_ohm * b_sum)
-            if v < 0.0:
-                v = 0.0
-            changed = False
-            for k in range(4):
-                now_driven = drives[k] * v > off
-                w = omegas[k]
-                if now_driven:
-                    wdot = (k_m * (drives[k] * v - off) - w) * inv_tm
-                else:
-                    wdot = -w * inv_tm
-                now_conducting = duties[k] > 0.0 and (
-                    i0 + kq_over_kt * w * w + j_over_kt * wdot > 0.0
-                )
-                if now_driven != driven[k] or now_conducting != conducting[k]:
-                    driven[k] = now_driven
-                    conducting[k] = now_conducting
-                    changed = True
-            if not changed:
-                break
-        i_bat = _current(
-            v, omegas, duties, drives, k_m, off, inv_tm, i0, kq_over_kt, j_over_kt, i_av
-        )
-        wd = [
-            ((k_m * (drives[k] * v - off) if drives[k] * v > off else 0.0) - omegas[k]) * inv_tm
-            for k in range(4)
-        ]
-        return (v, i_bat, wd[0], wd[1], wd[2], wd[3])
-
-    return solve
-
-
-def _current(
-    v: float,
-    omegas: Sequence[float],
-    duties: Sequence[float],
-    drives: Sequence[float],
-    k_m: float,
-    off: float,
-    inv_tm: float,
-    i0: float,
-    kq_over_kt: float,
-    j_over_kt: float,
-    i_av: float,
-) -> float:
-    """Battery current (A) at supply voltage v, summed motor by motor."""
-    total = i_av
-    for k in range(4):
-        w = omegas[k]
-        target = k_m * (drives[k] * v - off) if drives[k] * v > off else 0.0
-        wdot = (target - w) * inv_tm
-        total += duties[k] * max(i0 + kq_over_kt * w * w + j_over_kt * wdot, 0.0)
-    return total
+    return SupplyModel(params).solve

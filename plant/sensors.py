@@ -25,33 +25,38 @@ from __future__ import annotations
 
 import math
 from collections import deque
-from collections.abc import Callable
-from dataclasses import dataclass, field
-from typing import Any
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field, fields
+from typing import Any, Final
 
 import numpy as np
 
-from plant.dynamics import quaternion_from_euler, rotation_from_quaternion
+from plant.dynamics import quaternion_from_euler
 from plant.errors import StateError
 from plant.simulator import PlantState
 
-IMU_RATE_HZ = 800  # VN-100 internal IMU rate, WIRE_FORMATS s1.1 [APVN, FDCL, VNLIB]
-MIN_DIVISOR = 4  # 200 Hz, chapter 11.3 upper rate
-MAX_DIVISOR = 20  # 40 Hz, chapter 11.3 lower rate
-_NS_PER_IMU_TICK = 1_000_000_000 // IMU_RATE_HZ  # 1.25 ms exactly
+IMU_RATE_HZ: Final = 800  # VN-100 internal IMU rate, WIRE_FORMATS s1.1 [APVN, FDCL, VNLIB]
+MIN_DIVISOR: Final = 4  # 200 Hz, chapter 11.3 upper rate
+MAX_DIVISOR: Final = 20  # 40 Hz, chapter 11.3 lower rate
+_NS_PER_IMU_TICK: Final = 1_000_000_000 // IMU_RATE_HZ  # 1.25 ms exactly
 
 # draws per sample, in this order: attitude (yaw, pitch, roll), gyro, accel, mag, temp, pressure
-_DRAWS = 14
+_DRAWS: Final = 14
 
 
-def _vec3(name: str, value: tuple[float, ...]) -> None:
+def _vec3(name: str, value: Sequence[float]) -> tuple[float, float, float]:
     if len(value) != 3 or not all(math.isfinite(v) for v in value):
         raise StateError(f"Vn100Config.{name}: expected 3 finite numbers, got {value!r}")
+    return (float(value[0]), float(value[1]), float(value[2]))
 
 
 @dataclass(frozen=True)
 class Vn100Config:
-    """Sensor settings. Noise values are 1-sigma per sample; biases are constant."""
+    """Sensor settings. Noise values are 1-sigma per sample; biases are constant.
+
+    The three vectors take any 3 numbers (a scenario file gives lists) and are kept as tuples
+    of floats.
+    """
 
     rate_hz: float = 100.0
     latency_ns: int = 0
@@ -61,9 +66,9 @@ class Vn100Config:
     mag_noise_gauss: float = 1e-3
     temperature_noise_c: float = 0.02
     pressure_noise_kpa: float = 2e-3
-    gyro_bias_rad_s: tuple[float, float, float] = (0.0, 0.0, 0.0)
-    accel_bias_m_s2: tuple[float, float, float] = (0.0, 0.0, 0.0)
-    earth_field_ned_gauss: tuple[float, float, float] = (0.41, 0.0, -0.10)
+    gyro_bias_rad_s: Sequence[float] = (0.0, 0.0, 0.0)
+    accel_bias_m_s2: Sequence[float] = (0.0, 0.0, 0.0)
+    earth_field_ned_gauss: Sequence[float] = (0.41, 0.0, -0.10)
     temperature_c: float = 30.0
     ground_pressure_kpa: float = 101.325
     ground_altitude_m: float = 0.0
@@ -87,9 +92,8 @@ class Vn100Config:
             v = getattr(self, name)
             if not (math.isfinite(v) and v >= 0.0):
                 raise StateError(f"Vn100Config.{name}: must be finite and >= 0, got {v!r}")
-        _vec3("gyro_bias_rad_s", self.gyro_bias_rad_s)
-        _vec3("accel_bias_m_s2", self.accel_bias_m_s2)
-        _vec3("earth_field_ned_gauss", self.earth_field_ned_gauss)
+        for name in ("gyro_bias_rad_s", "accel_bias_m_s2", "earth_field_ned_gauss"):
+            object.__setattr__(self, name, _vec3(name, getattr(self, name)))
         if not (self.ground_pressure_kpa > 0.0 and math.isfinite(self.temperature_c)):
             raise StateError("Vn100Config: ground pressure must be > 0 and temperature finite")
 
@@ -97,6 +101,10 @@ class Vn100Config:
     def period_ns(self) -> int:
         """Output period in ns (divisor x 1.25 ms)."""
         return self.divisor * _NS_PER_IMU_TICK
+
+    def __reduce__(self) -> tuple[type[Vn100Config], tuple[object, ...]]:
+        # pickle and copy rebuild through __init__ (see PlantState.__reduce__)
+        return (Vn100Config, tuple(getattr(self, f.name) for f in fields(self) if f.init))
 
 
 @dataclass(frozen=True)
@@ -115,6 +123,10 @@ class Vn100Sample:
     temperature_c: float
     pressure_kpa: float
 
+    def __reduce__(self) -> tuple[type[Vn100Sample], tuple[object, ...]]:
+        # pickle and copy rebuild through __init__ (see PlantState.__reduce__)
+        return (Vn100Sample, tuple(getattr(self, f.name) for f in fields(self)))
+
     def as_vn100_sample(self) -> dict[str, Any]:
         """The fields under the names the VN-100 codec uses (TimeStartup = measurement time)."""
         return {
@@ -129,8 +141,12 @@ class Vn100Sample:
 
 
 def pressure_kpa(altitude_m: float, ground_pressure_kpa: float) -> float:
-    """ISA troposphere static pressure (kPa) at `altitude_m` above a ground at that pressure."""
-    return ground_pressure_kpa * (1.0 - 2.25577e-5 * altitude_m) ** 5.25588
+    """ISA troposphere static pressure (kPa) at `altitude_m` above a ground at that pressure.
+
+    The formula reaches 0 at 44.3 km above the ground; higher up it reads 0 (a negative base
+    to a fractional power would be complex)."""
+    base = 1.0 - 2.25577e-5 * altitude_m
+    return ground_pressure_kpa * math.pow(base if base > 0.0 else 0.0, 5.25588)
 
 
 class Vn100Model:
@@ -211,38 +227,57 @@ class Vn100Model:
     def measure(self, truth: PlantState, measured_ns: int, emit_ns: int) -> Vn100Sample:
         """One sample of `truth` (noise drawn from the model's generator)."""
         cfg = self.config
-        n = self._rng.standard_normal(_DRAWS)
+        # one draw of _DRAWS per sample, as plain floats (same values, no numpy per channel)
+        n: list[float] = self._rng.standard_normal(_DRAWS).tolist()
         phi, theta, psi = truth.euler_rad
-        yaw = math.degrees(psi) + cfg.attitude_noise_deg * n[0]
-        pitch = math.degrees(theta) + cfg.attitude_noise_deg * n[1]
-        roll = math.degrees(phi) + cfg.attitude_noise_deg * n[2]
+        att = cfg.attitude_noise_deg
+        yaw = math.degrees(psi) + att * n[0]
+        pitch = math.degrees(theta) + att * n[1]
+        roll = math.degrees(phi) + att * n[2]
         qw, qx, qy, qz = quaternion_from_euler(
             math.radians(roll), math.radians(pitch), math.radians(yaw)
         )
-        gyro = tuple(truth.rates_rad_s[i] + cfg.gyro_noise_rad_s * n[3 + i] for i in range(3))
-        accel = tuple(
-            truth.specific_force_m_s2[i] + cfg.accel_noise_m_s2 * n[6 + i] for i in range(3)
-        )
-        rot = rotation_from_quaternion(*truth.quaternion_wxyz)
-        field_body = rot.T @ np.asarray(cfg.earth_field_ned_gauss)
-        mag = tuple(float(field_body[i] + cfg.mag_noise_gauss * n[9 + i]) for i in range(3))
+        p, q, r = truth.rates_rad_s
+        gn = cfg.gyro_noise_rad_s
+        gx, gy, gz = p + gn * n[3], q + gn * n[4], r + gn * n[5]
+        fx, fy, fz = truth.specific_force_m_s2
+        an = cfg.accel_noise_m_s2
+        ax, ay, az = fx + an * n[6], fy + an * n[7], fz + an * n[8]
+        # earth field into body axes: R_n/b(q)^T e, R_n/b as plant.dynamics.rotation_from_quaternion
+        tw, tx, ty, tz = truth.quaternion_wxyz
+        ex, ey, ez = cfg.earth_field_ned_gauss
+        mn = cfg.mag_noise_gauss
+        mag_x = (
+            (1.0 - 2.0 * (ty * ty + tz * tz)) * ex
+            + 2.0 * (tx * ty + tw * tz) * ey
+            + 2.0 * (tx * tz - tw * ty) * ez
+        ) + mn * n[9]
+        mag_y = (
+            2.0 * (tx * ty - tw * tz) * ex
+            + (1.0 - 2.0 * (tx * tx + tz * tz)) * ey
+            + 2.0 * (ty * tz + tw * tx) * ez
+        ) + mn * n[10]
+        mag_z = (
+            2.0 * (tx * tz + tw * ty) * ex
+            + 2.0 * (ty * tz - tw * tx) * ey
+            + (1.0 - 2.0 * (tx * tx + ty * ty)) * ez
+        ) + mn * n[11]
         temp = cfg.temperature_c + cfg.temperature_noise_c * n[12]
         altitude = cfg.ground_altitude_m - truth.position_m[2]
         pres = pressure_kpa(altitude, cfg.ground_pressure_kpa) + cfg.pressure_noise_kpa * n[13]
+        bgx, bgy, bgz = cfg.gyro_bias_rad_s
+        bax, bay, baz = cfg.accel_bias_m_s2
+        # positional, in field order: a frozen dataclass's keyword call costs a third more
         return Vn100Sample(
-            time_ns=emit_ns,
-            measured_ns=measured_ns,
-            yaw_pitch_roll_deg=(float(yaw), float(pitch), float(roll)),
-            quaternion_xyzw=(qx, qy, qz, qw),
-            angular_rate_rad_s=tuple(float(v) for v in gyro),  # type: ignore[arg-type]
-            accel_m_s2=tuple(float(v) for v in accel),  # type: ignore[arg-type]
-            uncomp_accel_m_s2=tuple(
-                float(accel[i] + cfg.accel_bias_m_s2[i]) for i in range(3)
-            ),  # type: ignore[arg-type]
-            uncomp_gyro_rad_s=tuple(
-                float(gyro[i] + cfg.gyro_bias_rad_s[i]) for i in range(3)
-            ),  # type: ignore[arg-type]
-            mag_gauss=mag,  # type: ignore[arg-type]
-            temperature_c=float(temp),
-            pressure_kpa=float(pres),
+            emit_ns,  # time_ns
+            measured_ns,  # measured_ns
+            (yaw, pitch, roll),  # yaw_pitch_roll_deg
+            (qx, qy, qz, qw),  # quaternion_xyzw
+            (gx, gy, gz),  # angular_rate_rad_s
+            (ax, ay, az),  # accel_m_s2
+            (ax + bax, ay + bay, az + baz),  # uncomp_accel_m_s2
+            (gx + bgx, gy + bgy, gz + bgz),  # uncomp_gyro_rad_s
+            (mag_x, mag_y, mag_z),  # mag_gauss
+            temp,  # temperature_c
+            pres,  # pressure_kpa
         )

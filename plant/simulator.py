@@ -6,7 +6,10 @@ exact): chapter eqs 11.1-11.16 on a unit quaternion (plant/dynamics.py, fast pat
 
 Stepping: classic RK4 at a fixed step (default 1 ms = 1 kHz, DESIGN "Time"); duties, motor
 health and wind are held over a step; the quaternion is renormalised after each step. Runs are
-deterministic: no randomness, no wall clock. Time is an integer count of nanoseconds.
+deterministic: no randomness, no wall clock. Time is an integer count of nanoseconds. The step
+is written out on scalars, stage by stage, with plant/fastpath.py's rates (no list per stage);
+tests hold it bit for bit to a list-based RK4 on fastpath's public derivative. The module is
+meant to be compiled with mypyc, which then checks its annotations at run time.
 
 Additions to the chapter (the simulator's, not the reference `derivatives()`'s):
 - Wind: an external force in NED axes (N) and optionally a moment in body axes (N m).
@@ -22,23 +25,22 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
+from typing import Final
 
-from plant.battery import open_circuit_voltage_v
 from plant.dynamics import euler_from_quaternion, quaternion_from_euler
 from plant.errors import StateError
-from plant.fastpath import make_fast_plant_derivative
+from plant.fastpath import FastInputs, FastPlantModel
 from plant.params import VehicleParams
-from plant.power import make_supply_solver
 
 # The truth.csv columns, in order: time s, NED position m, body velocity m/s, Euler angles rad,
 # body rates rad/s, rotor speeds rad/s, battery terminal voltage V, current A, state of charge.
-TRUTH_COLUMNS: tuple[str, ...] = (
+TRUTH_COLUMNS: Final[tuple[str, ...]] = (
     "t", "x", "y", "z", "u", "v", "w", "phi", "theta", "psi", "p", "q", "r",
     "omega1", "omega2", "omega3", "omega4", "vbat", "ibat", "soc",
 )  # fmt: skip
 
-DEFAULT_DT_S = 1e-3
+DEFAULT_DT_S: Final = 1e-3
 
 
 @dataclass(frozen=True)
@@ -63,6 +65,11 @@ class PlantState:
     def t_s(self) -> float:
         """Time in seconds."""
         return self.time_ns * 1e-9
+
+    def __reduce__(self) -> tuple[type[PlantState], tuple[object, ...]]:
+        # pickle and copy rebuild through __init__: compiled by mypyc, a frozen dataclass
+        # cannot be restored attribute by attribute
+        return (PlantState, tuple(getattr(self, f.name) for f in fields(self)))
 
 
 def _finite_tuple(name: str, value: Sequence[float], size: int) -> tuple[float, ...]:
@@ -115,21 +122,29 @@ class Plant:
         if ground and xs[2] > 0.0:
             raise StateError(f"x0: z = {xs[2]} m is below the ground (NED, up is -z)")
         qw, qx, qy, qz = quaternion_from_euler(xs[6], xs[7], xs[8])
-        self._s = [*xs[0:6], qw, qx, qy, qz, *xs[9:12], *ws, float(soc0)]
+        self._s: list[float] = [*xs[0:6], qw, qx, qy, qz, *xs[9:12], *ws, float(soc0)]
         self._steps = 0
-        self._health = [1.0, 1.0, 1.0, 1.0]
-        self._duties = (0.0, 0.0, 0.0, 0.0)
-        self._wind_f = (0.0, 0.0, 0.0)
-        self._wind_m = (0.0, 0.0, 0.0)
+        self._health: list[float] = [1.0, 1.0, 1.0, 1.0]
+        self._duties: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
+        self._wind_f: tuple[float, float, float] = (0.0, 0.0, 0.0)
         self._landed = False
         if ground and xs[2] == 0.0:
             self._landed = True
             self._s[3:6] = [0.0, 0.0, 0.0]
             self._s[10:13] = [0.0, 0.0, 0.0]
+        # outputs computed from the state at most once per step (the truth row and the
+        # snapshot share them); step() and set_motor_health() clear them
         self._out_cache: tuple[float, float] | None = None
+        self._euler_cache: tuple[float, float, float] | None = None
+        self._state_cache: PlantState | None = None
         self.spin = spin
-        self._f = make_fast_plant_derivative(params, fixed_supply_v, spin)
-        self._supply = make_supply_solver(params)
+        self._model = FastPlantModel(params, fixed_supply_v, spin)
+        # the constants the ground contact and the outputs need, read once
+        self._k_t = params.rotor.k_t
+        self._g = params.environment.gravity_m_s2
+        self._inv_m = 1.0 / params.rigid_body.mass_kg
+        self._weight_n = params.rigid_body.mass_kg * params.environment.gravity_m_s2
+        self._cutoff_v = params.battery.cutoff_v
 
     # --- inputs ---
 
@@ -141,11 +156,13 @@ class Plant:
             raise StateError(f"motor health: must be in 0..1, got {factor!r}")
         self._health[index] = float(factor)
         self._out_cache = None
+        self._state_cache = None
 
     @property
     def motor_health(self) -> tuple[float, float, float, float]:
         """Per-motor health factors (0..1)."""
-        return tuple(self._health)  # type: ignore[return-value]
+        h = self._health
+        return (h[0], h[1], h[2], h[3])
 
     # --- stepping ---
 
@@ -161,65 +178,95 @@ class Plant:
         d1, d2, d3, d4 = duties
         if not (0.0 <= d1 <= 1.0 and 0.0 <= d2 <= 1.0 and 0.0 <= d3 <= 1.0 and 0.0 <= d4 <= 1.0):
             raise StateError(f"duties: each must be in 0..1, got {tuple(duties)}")
-        wf = tuple(wind_force_n)
-        wm = tuple(wind_moment_nm)
-        if len(wf) != 3 or len(wm) != 3:
+        if len(wind_force_n) != 3 or len(wind_moment_nm) != 3:
             raise StateError("wind: force and moment need 3 components each")
-        if not math.isfinite(wf[0] + wf[1] + wf[2] + wm[0] + wm[1] + wm[2]):
-            raise StateError(f"wind: must be finite, got {wf}, {wm}")
+        fx, fy, fz = wind_force_n
+        mx, my, mz = wind_moment_nm
+        if not math.isfinite(fx + fy + fz + mx + my + mz):
+            raise StateError(
+                f"wind: must be finite, got {tuple(wind_force_n)}, {tuple(wind_moment_nm)}"
+            )
+        # plain floats from here on (numpy scalars or ints would otherwise enter the state)
+        d1, d2, d3, d4 = float(d1), float(d2), float(d3), float(d4)
+        fx, fy, fz, mx, my, mz = float(fx), float(fy), float(fz), float(mx), float(my), float(mz)
         h = self._health
-        inputs = (float(d1), float(d2), float(d3), float(d4),
-                  h[0] * d1, h[1] * d2, h[2] * d3, h[3] * d4,
-                  float(wf[0]), float(wf[1]), float(wf[2]),
-                  float(wm[0]), float(wm[1]), float(wm[2]), self._landed)  # fmt: skip
-        self._duties = inputs[0:4]
-        self._wind_f = inputs[8:11]
-        self._wind_m = inputs[11:14]
-        s = self._s
+        inputs: FastInputs = (d1, d2, d3, d4, h[0] * d1, h[1] * d2, h[2] * d3, h[3] * d4,
+                              fx, fy, fz, mx, my, mz, self._landed)  # fmt: skip
+        self._duties = (d1, d2, d3, d4)
+        self._wind_f = (fx, fy, fz)
+        # classic RK4, one stage per line group; the position is not an input of the rates
+        x, y, z, u, v, w, qw, qx, qy, qz, p, q, r, w1, w2, w3, w4, soc = self._s
+        model = self._model
         dt = self.dt_s
-        half = 0.5 * dt
-        f = self._f
-        k1 = f(s, inputs)
-        k2 = f([a + half * b for a, b in zip(s, k1, strict=True)], inputs)
-        k3 = f([a + half * b for a, b in zip(s, k2, strict=True)], inputs)
-        k4 = f([a + dt * b for a, b in zip(s, k3, strict=True)], inputs)
-        sixth = dt / 6.0
-        s = [
-            a + sixth * (b1 + 2.0 * (b2 + b3) + b4)
-            for a, b1, b2, b3, b4 in zip(s, k1, k2, k3, k4, strict=True)
-        ]
-        qw, qx, qy, qz = s[6:10]
+        hf = 0.5 * dt
+        k1 = model.rates(u, v, w, qw, qx, qy, qz, p, q, r, w1, w2, w3, w4, soc, inputs)
+        k2 = model.rates(
+            u + hf * k1[3], v + hf * k1[4], w + hf * k1[5],
+            qw + hf * k1[6], qx + hf * k1[7], qy + hf * k1[8], qz + hf * k1[9],
+            p + hf * k1[10], q + hf * k1[11], r + hf * k1[12],
+            w1 + hf * k1[13], w2 + hf * k1[14], w3 + hf * k1[15], w4 + hf * k1[16],
+            soc + hf * k1[17], inputs,
+        )  # fmt: skip
+        k3 = model.rates(
+            u + hf * k2[3], v + hf * k2[4], w + hf * k2[5],
+            qw + hf * k2[6], qx + hf * k2[7], qy + hf * k2[8], qz + hf * k2[9],
+            p + hf * k2[10], q + hf * k2[11], r + hf * k2[12],
+            w1 + hf * k2[13], w2 + hf * k2[14], w3 + hf * k2[15], w4 + hf * k2[16],
+            soc + hf * k2[17], inputs,
+        )  # fmt: skip
+        k4 = model.rates(
+            u + dt * k3[3], v + dt * k3[4], w + dt * k3[5],
+            qw + dt * k3[6], qx + dt * k3[7], qy + dt * k3[8], qz + dt * k3[9],
+            p + dt * k3[10], q + dt * k3[11], r + dt * k3[12],
+            w1 + dt * k3[13], w2 + dt * k3[14], w3 + dt * k3[15], w4 + dt * k3[16],
+            soc + dt * k3[17], inputs,
+        )  # fmt: skip
+        c = dt / 6.0
+        qw = qw + c * (k1[6] + 2.0 * (k2[6] + k3[6]) + k4[6])
+        qx = qx + c * (k1[7] + 2.0 * (k2[7] + k3[7]) + k4[7])
+        qy = qy + c * (k1[8] + 2.0 * (k2[8] + k3[8]) + k4[8])
+        qz = qz + c * (k1[9] + 2.0 * (k2[9] + k3[9]) + k4[9])
         n = 1.0 / math.sqrt(qw * qw + qx * qx + qy * qy + qz * qz)
-        s[6:10] = [qw * n, qx * n, qy * n, qz * n]
-        for k in (13, 14, 15, 16):
-            if s[k] < 0.0:
-                s[k] = 0.0  # the first-order law decays to 0, RK4 must not overshoot it
-        if s[17] < 0.0:
-            s[17] = 0.0
-        self._s = s
+        w1 = w1 + c * (k1[13] + 2.0 * (k2[13] + k3[13]) + k4[13])
+        w2 = w2 + c * (k1[14] + 2.0 * (k2[14] + k3[14]) + k4[14])
+        w3 = w3 + c * (k1[15] + 2.0 * (k2[15] + k3[15]) + k4[15])
+        w4 = w4 + c * (k1[16] + 2.0 * (k2[16] + k3[16]) + k4[16])
+        soc = soc + c * (k1[17] + 2.0 * (k2[17] + k3[17]) + k4[17])
+        # the first-order law decays to 0 and SoC stops at 0: RK4 must not overshoot them
+        self._s = [
+            x + c * (k1[0] + 2.0 * (k2[0] + k3[0]) + k4[0]),
+            y + c * (k1[1] + 2.0 * (k2[1] + k3[1]) + k4[1]),
+            z + c * (k1[2] + 2.0 * (k2[2] + k3[2]) + k4[2]),
+            u + c * (k1[3] + 2.0 * (k2[3] + k3[3]) + k4[3]),
+            v + c * (k1[4] + 2.0 * (k2[4] + k3[4]) + k4[4]),
+            w + c * (k1[5] + 2.0 * (k2[5] + k3[5]) + k4[5]),
+            qw * n, qx * n, qy * n, qz * n,
+            p + c * (k1[10] + 2.0 * (k2[10] + k3[10]) + k4[10]),
+            q + c * (k1[11] + 2.0 * (k2[11] + k3[11]) + k4[11]),
+            r + c * (k1[12] + 2.0 * (k2[12] + k3[12]) + k4[12]),
+            0.0 if w1 < 0.0 else w1, 0.0 if w2 < 0.0 else w2,
+            0.0 if w3 < 0.0 else w3, 0.0 if w4 < 0.0 else w4,
+            0.0 if soc < 0.0 else soc,
+        ]  # fmt: skip
         self._steps += 1
         self._out_cache = None
+        self._euler_cache = None
+        self._state_cache = None
         if self.ground:
             self._ground_contact()
 
     def _ground_contact(self) -> None:
         s = self._s
-        qw, qx, qy, qz = s[6:10]
-        r20 = 2.0 * (qx * qz - qw * qy)
-        r21 = 2.0 * (qy * qz + qw * qx)
+        qw, qx, qy, qz = s[6], s[7], s[8], s[9]
         r22 = 1.0 - 2.0 * (qx * qx + qy * qy)
         if self._landed:
-            k_t = self.params.rotor.k_t
-            thrust = k_t * (s[13] ** 2 + s[14] ** 2 + s[15] ** 2 + s[16] ** 2)
-            down_n = (
-                self.params.rigid_body.mass_kg * self.params.environment.gravity_m_s2
-                - r22 * thrust
-                + self._wind_f[2]
-            )
-            if down_n < 0.0:
+            thrust = self._k_t * (s[13] ** 2 + s[14] ** 2 + s[15] ** 2 + s[16] ** 2)
+            if self._weight_n - r22 * thrust + self._wind_f[2] < 0.0:
                 self._landed = False
             return
         if s[2] >= 0.0:
+            r20 = 2.0 * (qx * qz - qw * qy)
+            r21 = 2.0 * (qy * qz + qw * qx)
             w_down = r20 * s[3] + r21 * s[4] + r22 * s[5]
             s[2] = 0.0
             if w_down >= 0.0:
@@ -230,23 +277,27 @@ class Plant:
     # --- outputs ---
 
     def _outputs(self) -> tuple[float, float]:
-        if self._out_cache is None:
+        """(V_bat, I_bat) now: the duties last applied, with the motor health now."""
+        out = self._out_cache
+        if out is None:
+            s = self._s
             h = self._health
-            d = self._duties
-            drives = (h[0] * d[0], h[1] * d[1], h[2] * d[2], h[3] * d[3])
-            self._out_cache = self._supply_now(d, drives)
-        return self._out_cache
+            d1, d2, d3, d4 = self._duties
+            v, i, _, _, _, _ = self._model.supply(
+                s[17], s[13], s[14], s[15], s[16], d1, d2, d3, d4,
+                h[0] * d1, h[1] * d2, h[2] * d3, h[3] * d4,
+            )  # fmt: skip
+            out = (v, i)
+            self._out_cache = out
+        return out
 
-    def _supply_now(self, duties, drives) -> tuple[float, float]:
-        s = self._s
-        omegas = s[13:17]
-        if self.fixed_supply_v is not None:
-            return self._supply(self.fixed_supply_v, 0.0, omegas, duties, drives)[:2]
-        if s[17] <= 0.0:
-            return (0.0, 0.0)
-        ba = self.params.battery
-        ocv = open_circuit_voltage_v(s[17], ba.ocv_soc, ba.ocv_v)
-        return self._supply(ocv, ba.internal_resistance_ohm, omegas, duties, drives)[:2]
+    def _euler(self) -> tuple[float, float, float]:
+        out = self._euler_cache
+        if out is None:
+            s = self._s
+            out = euler_from_quaternion(s[6], s[7], s[8], s[9])
+            self._euler_cache = out
+        return out
 
     @property
     def time_ns(self) -> int:
@@ -271,15 +322,15 @@ class Plant:
     def specific_force_body(self) -> tuple[float, float, float]:
         """What an ideal accelerometer reads (m/s^2, body NED axes): (F - F_g) / m."""
         s = self._s
-        qw, qx, qy, qz = s[6:10]
+        qw, qx, qy, qz = s[6], s[7], s[8], s[9]
         r20 = 2.0 * (qx * qz - qw * qy)
         r21 = 2.0 * (qy * qz + qw * qx)
         r22 = 1.0 - 2.0 * (qx * qx + qy * qy)
-        g = self.params.environment.gravity_m_s2
         if self._landed:
             # the ground's reaction cancels everything else: only -g remains
+            g = self._g
             return (-g * r20, -g * r21, -g * r22)
-        inv_m = 1.0 / self.params.rigid_body.mass_kg
+        inv_m = self._inv_m
         r00 = 1.0 - 2.0 * (qy * qy + qz * qz)
         r01 = 2.0 * (qx * qy - qw * qz)
         r02 = 2.0 * (qx * qz + qw * qy)
@@ -287,7 +338,7 @@ class Plant:
         r11 = 1.0 - 2.0 * (qx * qx + qz * qz)
         r12 = 2.0 * (qy * qz - qw * qx)
         fx, fy, fz = self._wind_f
-        thrust = self.params.rotor.k_t * (s[13] ** 2 + s[14] ** 2 + s[15] ** 2 + s[16] ** 2)
+        thrust = self._k_t * (s[13] ** 2 + s[14] ** 2 + s[15] ** 2 + s[16] ** 2)
         return (
             (r00 * fx + r10 * fy + r20 * fz) * inv_m,
             (r01 * fx + r11 * fy + r21 * fz) * inv_m,
@@ -296,29 +347,35 @@ class Plant:
 
     @property
     def state(self) -> PlantState:
-        """A frozen snapshot of the truth now."""
-        s = self._s
-        v, i = self._outputs()
-        return PlantState(
-            time_ns=self.time_ns,
-            position_m=(s[0], s[1], s[2]),
-            velocity_body_m_s=(s[3], s[4], s[5]),
-            euler_rad=euler_from_quaternion(s[6], s[7], s[8], s[9]),
-            quaternion_wxyz=(s[6], s[7], s[8], s[9]),
-            rates_rad_s=(s[10], s[11], s[12]),
-            omega_rad_s=(s[13], s[14], s[15], s[16]),
-            vbat_v=v,
-            ibat_a=i,
-            soc=s[17],
-            specific_force_m_s2=self.specific_force_body(),
-            landed=self._landed,
-            battery_empty=v < self.params.battery.cutoff_v,
-        )
+        """A frozen snapshot of the truth now (the same object until the next step or health
+        change)."""
+        out = self._state_cache
+        if out is None:
+            s = self._s
+            v, i = self._outputs()
+            # positional, in field order: a frozen dataclass's keyword call costs a third more
+            out = PlantState(
+                self._steps * self.dt_ns,  # time_ns
+                (s[0], s[1], s[2]),  # position_m
+                (s[3], s[4], s[5]),  # velocity_body_m_s
+                self._euler(),  # euler_rad
+                (s[6], s[7], s[8], s[9]),  # quaternion_wxyz
+                (s[10], s[11], s[12]),  # rates_rad_s
+                (s[13], s[14], s[15], s[16]),  # omega_rad_s
+                v,  # vbat_v
+                i,  # ibat_a
+                s[17],  # soc
+                self.specific_force_body(),  # specific_force_m_s2
+                self._landed,  # landed
+                v < self._cutoff_v,  # battery_empty
+            )
+            self._state_cache = out
+        return out
 
     def truth_row(self) -> tuple[float, ...]:
         """The truth now, in TRUTH_COLUMNS order."""
         s = self._s
         v, i = self._outputs()
-        phi, theta, psi = euler_from_quaternion(s[6], s[7], s[8], s[9])
+        phi, theta, psi = self._euler()
         return (self.t_s, s[0], s[1], s[2], s[3], s[4], s[5], phi, theta, psi,
                 s[10], s[11], s[12], s[13], s[14], s[15], s[16], v, i, s[17])  # fmt: skip

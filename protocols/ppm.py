@@ -26,11 +26,12 @@ what an input-capture ISR that toggles its edge selection would see as a wrong-d
 from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass
 from fractions import Fraction
+from typing import Final
 
 from protocols.edges import Edge
 from protocols.errors import BuildError
 
-NS_PER_US = 1000
+NS_PER_US: Final = 1000
 
 
 @dataclass(frozen=True, slots=True)
@@ -53,12 +54,16 @@ class PpmFormat:
         return 1 if self.idle_high else 0
 
 
-RX31D_FORMAT = PpmFormat()
+RX31D_FORMAT: Final = PpmFormat()
 """DelTang Rx31d as assumed: 7 channels, 22.5 ms frame [UNCONFIRMED: Rx31d frame period and
 separator length were not found; [PPMGEN]'s common values are used], idles high."""
 
 
-def _width_ns(width_us: int | Fraction) -> int:
+def _width_ns(width_us: object) -> int:
+    # `object`, not int | Fraction: a float or str must reach the BuildError below, also when
+    # compiled (mypyc would refuse it at the call with a TypeError)
+    if type(width_us) is int:  # the common case, without building a Fraction
+        return width_us * NS_PER_US
     if isinstance(width_us, bool) or not isinstance(width_us, int | Fraction):
         raise BuildError(f"channel width must be an int or Fraction of us, got {width_us!r}")
     ns = Fraction(width_us) * NS_PER_US
@@ -73,6 +78,12 @@ def encode_frame(widths_us: Sequence[int | Fraction], fmt: PpmFormat, t0_ns: int
     `widths_us` must have exactly `fmt.channels` entries, each longer than the separator; the
     frame must leave a sync gap longer than the separator (sum(widths) + separator < frame).
     """
+    return [Edge(t, level) for t, level in frame_edge_times(widths_us, fmt, t0_ns)]
+
+
+def frame_edge_times(widths_us: Sequence[int | Fraction], fmt: PpmFormat,
+                     t0_ns: int) -> list[tuple[int, int]]:
+    """`encode_frame` as (t_ns, level) pairs: the co-simulation's wire carries plain pairs."""
     if len(widths_us) != fmt.channels:
         raise BuildError(f"expected {fmt.channels} channel widths, got {len(widths_us)}")
     widths = [_width_ns(w) for w in widths_us]
@@ -89,13 +100,16 @@ def encode_frame(widths_us: Sequence[int | Fraction], fmt: PpmFormat, t0_ns: int
             f"no sync gap left in a {fmt.frame_ns} ns frame"
         )
     active = 1 - fmt.idle_level
-    edges: list[Edge] = []
+    idle = fmt.idle_level
+    sep = fmt.separator_ns
+    edges: list[tuple[int, int]] = []
     t = t0_ns
-    for w in [*widths, None]:
-        edges.append(Edge(t, active))
-        edges.append(Edge(t + fmt.separator_ns, fmt.idle_level))
-        if w is not None:
-            t += w
+    for width in widths:
+        edges.append((t, active))
+        edges.append((t + sep, idle))
+        t += width
+    edges.append((t, active))
+    edges.append((t + sep, idle))
     return edges
 
 
@@ -143,10 +157,10 @@ class PpmDecodeRules:
             raise BuildError("need 1 <= min_channels <= max_channels")
 
 
-ARDUPILOT_RULES = PpmDecodeRules()
+ARDUPILOT_RULES: Final = PpmDecodeRules()
 """[AP AP_RCProtocol_PPMSum.cpp]: >= 2700 us sync, 700 < w < 2300, 5..18 channels."""
 
-BETAFLIGHT_RULES = PpmDecodeRules(
+BETAFLIGHT_RULES: Final = PpmDecodeRules(
     sync_gap_us=2700,
     sync_inclusive=False,
     min_width_us=750,
@@ -161,7 +175,7 @@ BETAFLIGHT_RULES = PpmDecodeRules(
 channels stable for 25 frames; any invalid pulse discards the frame. [UNCONFIRMED: what
 Betaflight does with more than 12 pulses; modelled as a rejected frame.]"""
 
-MULTIWII_RULES = PpmDecodeRules(
+MULTIWII_RULES: Final = PpmDecodeRules(
     sync_gap_us=3000,
     sync_inclusive=False,
     min_width_us=900,
@@ -175,7 +189,7 @@ MULTIWII_RULES = PpmDecodeRules(
 still advancing. MultiWii has no minimum count. [UNCONFIRMED: max 8 = RC_CHANS of 2.x def.h
 as recalled, not retrieved.]"""
 
-DEFAULT_RULES = ARDUPILOT_RULES
+DEFAULT_RULES: Final = ARDUPILOT_RULES
 
 
 @dataclass(frozen=True, slots=True)

@@ -25,7 +25,8 @@ import json
 import time
 from typing import Any
 
-from tools.cosim.flight import COMPONENTS, ComponentClock, Flight
+from tools.cosim.flight import COMPONENTS, DEFAULT_PLANT_RATE_HZ, ComponentClock, Flight
+from tools.native import status as native_status
 from tools.scenario import ScenarioError, load_scenario
 
 NS_PER_S = 1_000_000_000
@@ -42,7 +43,7 @@ def _flight(scenario: Any, seconds: float, plant_rate_hz: int, *, fast: bool = T
 
 
 def bench(scenario_name: str = BENCH_SCENARIO, seconds: float = 60.0,
-          plant_rate_hz: int = 1000, repeat: int = 1, reference: bool = False) -> dict[str, Any]:
+          plant_rate_hz: int = DEFAULT_PLANT_RATE_HZ, repeat: int = 1, reference: bool = False) -> dict[str, Any]:
     """Run the benchmark; the figures as a dict (keys: see `kaylion bench --json`)."""
     scenario = load_scenario(scenario_name)
     walls = []
@@ -63,6 +64,8 @@ def bench(scenario_name: str = BENCH_SCENARIO, seconds: float = 60.0,
         "real_time_factor": sim_s / best,
         "late_imu_bytes": flight.imu_link.counters.late_bytes,
         "log_bytes": flight.openlog.stats.recorded,
+        "native": native_status().label,
+        "native_modules": list(native_status().compiled),
     }
     if reference:
         return report
@@ -84,7 +87,8 @@ def bench(scenario_name: str = BENCH_SCENARIO, seconds: float = 60.0,
 def format_report(r: dict[str, Any]) -> list[str]:
     """The human-readable lines of a `bench` report."""
     lines = [
-        f"scenario {r['scenario']} ({r['loop']} loop), plant {r['plant_rate_hz']} Hz",
+        f"scenario {r['scenario']} ({r['loop']} loop), plant {r['plant_rate_hz']} Hz, "
+        f"{r['native']}",
         f"simulated {r['simulated_s']:.1f} s in {r['wall_s']:.2f} s wall "
         f"(best of {len(r['wall_s_runs'])}): {r['real_time_factor']:.1f}x real time",
         f"late IMU bytes (plant step coarser than the wire): {r['late_imu_bytes']}",
@@ -107,8 +111,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--scenario", default=BENCH_SCENARIO,
                    help="a built-in scenario name or a .toml path (default: bench)")
     p.add_argument("--seconds", type=float, default=60.0, help="simulated seconds (default 60)")
-    p.add_argument("--plant-rate", type=int, default=1000,
-                   help="plant integration rate in Hz (default 1000)")
+    p.add_argument("--plant-rate", type=int, default=DEFAULT_PLANT_RATE_HZ,
+                   help=f"plant integration rate in Hz (default {DEFAULT_PLANT_RATE_HZ})")
     p.add_argument("--repeat", type=int, default=1, help="runs of each kind, the best is kept")
     p.add_argument("--reference", action="store_true",
                    help="benchmark the straightforward loop (Flight(fast=False))")

@@ -22,7 +22,7 @@ from typing import Any
 from firmware_model.checks import FLAG_BITS, STATE_NAMES
 from protocols.logrecord import decode_card
 from tools.budget_cmd import build_budget_report
-from tools.cosim.flight import Flight, FlightResult
+from tools.cosim.flight import DEFAULT_PLANT_RATE_HZ, Flight, FlightResult
 from tools.cosim.openlog_device import EEPROM_BYTES, SdCard
 from tools.cosim.outcome import find_crash, truth_array
 from tools.scenario import ScenarioError, builtin_scenarios, load_scenario
@@ -210,8 +210,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--duration", type=float, default=None,
                    help="simulated seconds (default: the scenario's)")
     p.add_argument("--vehicle", default=None, help="vehicle parameter TOML (default: KayLion)")
-    p.add_argument("--plant-rate", type=int, default=1000,
-                   help="plant integration rate in Hz (default 1000)")
+    p.add_argument("--plant-rate", type=int, default=DEFAULT_PLANT_RATE_HZ,
+                   help=f"plant integration rate in Hz (default {DEFAULT_PLANT_RATE_HZ})")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=run)
 

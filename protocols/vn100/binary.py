@@ -27,7 +27,6 @@ Speed: one `construct` Struct per layout (groups byte plus field masks), compile
 
 from __future__ import annotations
 
-import binascii
 import math
 import numbers
 import struct
@@ -53,7 +52,7 @@ GROUP_INS = 0x20
 GROUP_GPS2 = 0x40
 
 _FLOAT32_MAX = struct.unpack("<f", b"\xff\xff\x7f\x7f")[0]
-_INT_BITS = {"u16": 16, "u32": 32, "u64": 64}
+INT_BITS = {"u16": 16, "u32": 32, "u64": 64}
 _ELEMENT_SIZE = {"u16": 2, "u32": 4, "u64": 8, "f32": 4, "f64": 8}
 
 
@@ -218,7 +217,7 @@ def _subcon(field: BinaryField) -> cs.Construct:
     elif field.element == "f64":
         element = _Float64(cs.Float64l)
     else:
-        bits = _INT_BITS[field.element]
+        bits = INT_BITS[field.element]
         element = _Unsigned(cs.BytesInteger(bits // 8, swapped=True), bits)
     if field.count == 1:
         return element
@@ -400,63 +399,3 @@ def parse_binary(frame: bytes) -> dict[str, Any]:
     result["groups"] = layout.groups
     result["fields"] = layout.fields
     return result
-
-
-class FixedBinaryEncoder:
-    """`build_binary` for one fixed layout, precompiled: a `struct.Struct` of the payload and
-    the header and CRC (binascii's CRC-CCITT, which with init 0 is CRC-16/XMODEM) done once
-    per packet instead of per field through `construct`.
-
-    `build(sample)` returns exactly `build_binary(sample)` for a sample with this layout's keys
-    (plus optional matching `groups`/`fields`). Values that are not plain `float`/`int`, or
-    that the fast checks refuse (non-finite, binary32 overflow, integer out of range, wrong
-    count), are handed to `build_binary`, so every error and edge case is the reference's.
-    """
-
-    def __init__(self, keys: Sequence[str]) -> None:
-        self.layout = layout_for_keys(list(keys))
-        self.keys = tuple(m.key for m in self.layout.members)
-        self._key_set = frozenset(self.keys)
-        codes = {"f32": "f", "f64": "d", "u16": "H", "u32": "I", "u64": "Q"}
-        self._payload = struct.Struct("<" + "".join(
-            codes[m.element] * m.count for m in self.layout.members))
-        self._header = self.layout.header
-        self._counts = tuple(m.count for m in self.layout.members)
-        self._int_limits = tuple(
-            1 << _INT_BITS[m.element] if m.element in _INT_BITS else 0
-            for m in self.layout.members)
-        self._has_f32 = any(m.element == "f32" for m in self.layout.members)
-
-    def build(self, sample: Mapping[str, Any]) -> bytes:
-        """One packet of this layout from `sample` (see the class docstring)."""
-        if not isinstance(sample, Mapping):
-            raise BuildError(f"expected a mapping of field values, got {type(sample).__name__}")
-        if sample.keys() - {"groups", "fields"} != self._key_set:
-            raise BuildError(f"keys {sorted(sample)} do not select this encoder's layout "
-                             f"{list(self.keys)}")
-        flat: list[Any] = []
-        try:
-            for key, count, limit in zip(self.keys, self._counts, self._int_limits, strict=True):
-                value = sample[key]
-                if count == 1:
-                    flat.append(value)
-                elif type(value) is tuple or type(value) is list:
-                    if len(value) != count:
-                        return build_binary(sample)
-                    flat.extend(value)
-                else:
-                    return build_binary(sample)
-                if limit:
-                    for v in flat[-count:]:
-                        if type(v) is not int or not 0 <= v < limit:
-                            return build_binary(sample)
-                else:
-                    for v in flat[-count:]:
-                        if type(v) is not float or not math.isfinite(v):
-                            return build_binary(sample)
-            body = self._header[1:] + self._payload.pack(*flat)
-        except OverflowError:  # a binary32 overflow: the reference names the field
-            return build_binary(sample)
-        if "groups" in sample or "fields" in sample:
-            return build_binary(sample)  # the reference checks them against the layout
-        return b"\xfa" + body + binascii.crc_hqx(body, 0).to_bytes(2, "big")

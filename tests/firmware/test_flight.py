@@ -1,5 +1,7 @@
 """The flight loop end to end: arming, failsafe, IMU loss, overruns, log bytes, PWM."""
 
+import pytest
+
 from firmware_model.checks import ARMED, DISARMED, FAILSAFE
 from firmware_model.flight import FlightFirmware
 from firmware_model.settings import FirmwareSettings
@@ -160,6 +162,12 @@ def test_pin_edges_follow_the_compare_values():
 
 
 def test_fast_isr_path_equals_the_generic_scheduler(monkeypatch):
+    import firmware_model.flight as module
+
+    if not module.__file__.endswith(".py"):
+        pytest.skip("compiled: a native class's methods cannot be patched; .ci/run runs this "
+                    "suite again with KAYLION_NATIVE=0")
+
     def run():
         fw = FlightFirmware(settings())
         imu(fw, 0, 600_000_000)

@@ -18,7 +18,8 @@ from firmware_model.uart_sampling import SenderBaud
 from plant.sensors import Vn100Config, Vn100Model
 from plant.simulator import Plant
 from protocols.errors import BuildError
-from protocols.vn100.binary import FixedBinaryEncoder, build_binary
+from protocols.vn100.binary import build_binary
+from protocols.vn100.fixed import FixedBinaryEncoder
 from tools import cli
 from tools.cosim.flight import COMPONENTS, Flight
 from tools.cosim.openlog_device import OpenLogDevice, SdCard, SdTiming
@@ -209,9 +210,36 @@ def test_esc_arithmetic_overflows_equal_the_stepwise_loop(steps):
                 esc.feed_edge(t, level)
         assert fast.duty_events == ref.duty_events
     assert fast.meter.by_task == ref.meter.by_task
-    assert vars(fast).keys() == vars(ref).keys()
     for key in ("ocr0a", "_pending", "_pin", "_ovf_done", "_idle", "_rises", "_period"):
         assert getattr(fast, key) == getattr(ref, key), key
+
+
+@SETTINGS
+@given(windows=st.lists(st.lists(st.tuples(st.integers(0, 3_000_000), st.integers(0, 1)),
+                                 max_size=8),
+                        min_size=1, max_size=60),
+       gaps=st.lists(st.integers(0, 9_000_000), min_size=60, max_size=60),
+       arithmetic=st.booleans())
+def test_esc_feed_edges_equals_edge_by_edge(windows, gaps, arithmetic):
+    # windows of edges (PWM commands, repeats of a level, silences long enough to time out),
+    # each fed in one feed_edges call or one feed_edge call per edge plus advance
+    batch = Attiny13aEsc(arithmetic_overflows=arithmetic)
+    single = Attiny13aEsc(arithmetic_overflows=arithmetic)
+    t = 0
+    for edges, gap in zip(windows, gaps, strict=False):
+        timed = []
+        for dt, level in edges:
+            t += dt
+            timed.append((t, level))
+        t += gap
+        batch.feed_edges(timed, t)
+        for t_e, level in timed:
+            single.feed_edge(t_e, level)
+        single.advance(t)
+        assert batch.duty_events == single.duty_events
+    assert batch.meter.by_task == single.meter.by_task
+    for key in ("ocr0a", "_pending", "_pin", "_ovf_done", "_idle", "_rises", "_period", "_high"):
+        assert getattr(batch, key) == getattr(single, key), key
 
 
 def test_esc_arithmetic_sees_pwm_commands_and_timeouts():
@@ -284,7 +312,7 @@ def test_bench_json_runs_and_prints_the_keys(capsys):
     for key in ("simulated_s", "wall_s", "real_time_factor", "ms_per_simulated_s",
                 "instrumentation_overhead", "plant_rate_hz"):
         assert key in report
-    assert report["simulated_s"] == 2.0 and report["plant_rate_hz"] == 1000
+    assert report["simulated_s"] == 2.0 and report["plant_rate_hz"] == 200
     assert set(report["ms_per_simulated_s"]) == {*COMPONENTS, "glue"}
     assert all(report["calls"][name] > 0 for name in COMPONENTS)
     sys.stdout.write(json.dumps(report, indent=1) + "\n")  # the figures, never asserted on

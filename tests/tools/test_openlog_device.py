@@ -1,6 +1,8 @@
 """The OpenLog device model: boot, naming, CONFIG.TXT, buffering, sync and power-off loss."""
 
 import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
 from firmware_model.uart_sampling import SenderBaud
 from protocols import openlog
@@ -110,3 +112,129 @@ def test_config_baud_change_is_written_to_eeprom_and_config(baud):
     dev.power_on(0)
     assert (ee[0x09] << 16 | ee[0x0A] << 8 | ee[0x0B]) == baud
     assert openlog.parse_config(card.files["CONFIG.TXT"].decode()).baud == baud
+
+
+# ------------------------------------------------------------------ batched receive
+
+PLUS = ord("+")
+
+
+def _device(timing: SdTiming, escape_char: int, escape_count: int, seed: int) -> OpenLogDevice:
+    cfg = openlog.OpenLogConfig(baud=115200, escape_char=escape_char, escape_count=escape_count)
+    card = SdCard.from_files({"CONFIG.TXT": openlog.config_file_bytes(cfg)})
+    dev = OpenLogDevice(card, AVR_8MHZ_115200, timing=timing, seed=seed)
+    dev.power_on(0)
+    return dev
+
+
+def _assert_same_state(one: OpenLogDevice, many: OpenLogDevice) -> None:
+    for attr in ("_ring", "_ring_times", "_busy_until", "_last_rx", "_cache_fill", "_logging"):
+        assert getattr(many, attr) == getattr(one, attr), attr
+    assert many._escape.received == one._escape.received
+    assert many.card.files == one.card.files and many.card.dir_sizes == one.card.dir_sizes
+    assert many.stats == one.stats
+    assert many.tx == one.tx
+
+
+def _batched_equals_per_byte(timing: SdTiming, escape_char: int, escape_count: int, seed: int,
+                             batches: list[list[tuple[int, int]]],
+                             advances: list[int | None]) -> OpenLogDevice:
+    """Feed `batches` to one device through `receive_many` and to another byte by byte, with
+    the same `advance` after each batch (None: none); assert both are in the same state after
+    each advance, after power-off, and after bytes sent to it off. Returns the per-byte device."""
+    one, many = (_device(timing, escape_char, escape_count, seed) for _ in range(2))
+    for batch, t_adv in zip(batches, advances, strict=True):
+        for t_ns, byte in batch:
+            one.receive(t_ns, byte)
+        many.receive_many(batch)
+        if t_adv is not None:  # both have read what was due (receive may leave a read pending)
+            one.advance(t_adv)
+            many.advance(t_adv)
+            _assert_same_state(one, many)
+    end = max(t for batch in batches for t, _ in batch) + IDLE_SYNC_NS // 2
+    one.power_off(end)
+    many.power_off(end)
+    assert many.card.snapshot() == one.card.snapshot()
+    _assert_same_state(one, many)
+    late = [(end + 1, 65), (end + 1, escape_char)]  # to a powered-off OpenLog
+    for t_ns, byte in late:
+        one.receive(t_ns, byte)
+    many.receive_many(late)
+    assert many.stats == one.stats
+    return one
+
+
+# Byte gaps (ns): same instant, faster than a read, OpenLog's own rate, slower than a read.
+_GAPS = st.sampled_from([0, 0, 0, 10_000, 39_999, 40_000, 90_000, 90_000, 200_000, 1_000_000])
+# Pauses between bursts: none, short, and past the 500 ms idle sync.
+_PAUSES = st.sampled_from([0, 90_000, 5_000_000, 80_000_000, IDLE_SYNC_NS, IDLE_SYNC_NS + 40_000,
+                           IDLE_SYNC_NS + 40_001, IDLE_SYNC_NS + 40_000_000])
+
+
+@st.composite
+def _streams(draw):
+    """Bursts of bytes (some long enough to overflow the ring while the card is busy) with
+    escape chars among them, then a random chunking into batches and advance times."""
+    escape_char = draw(st.sampled_from([26, PLUS]))
+    alphabet = st.sampled_from([escape_char, 65, 66, 10, 0, 255, 26, PLUS])
+    t = draw(st.integers(0, 6_000_000))  # bytes before OpenLog's UART is ready, sometimes
+    events: list[tuple[int, int]] = []
+    for _ in range(draw(st.integers(1, 6))):
+        t += draw(_PAUSES)
+        gap = draw(_GAPS)
+        if draw(st.integers(0, 4)) == 0:  # a run of escape chars, as a user would type
+            body = [escape_char] * draw(st.integers(1, 4))
+        else:  # up to 1,600 bytes: more than a block, and enough to overflow the ring
+            pattern = draw(st.lists(alphabet, min_size=1, max_size=12))
+            size = draw(st.one_of(st.integers(1, 1600),
+                                  st.sampled_from([510, 511, 512, 513, 1100, 1600])))
+            body = (pattern * size)[:size]
+        odd_gaps = draw(st.dictionaries(st.integers(0, len(body) - 1), _GAPS, max_size=6))
+        for k, byte in enumerate(body):
+            events.append((t, byte))
+            t += odd_gaps.get(k, gap)
+    cuts = sorted(draw(st.lists(st.integers(0, len(events)), max_size=12)))
+    bounds = [0, *cuts, len(events)]
+    batches = [events[a:b] for a, b in zip(bounds, bounds[1:], strict=False)]
+    advances: list[int | None] = []
+    lo = 0
+    for k, batch in enumerate(batches):
+        # as the flight loop: advance to a time at or after this batch, not after the next one
+        lo = batch[-1][0] if batch else lo
+        nxt = next((b[0][0] for b in batches[k + 1:] if b), lo)
+        advances.append(draw(st.one_of(st.none(), st.integers(lo, max(lo, nxt)))))
+    return escape_char, batches, advances
+
+
+_TIMINGS = st.builds(
+    SdTiming, uart_begin_ns=st.just(2_000_000), sd_init_ns=st.just(1_000_000),
+    config_ns=st.just(1_000_000), per_file_scan_ns=st.just(100_000),
+    chunk_ns=st.sampled_from([0, 40_000, 200_000]),
+    block_write_ns=st.sampled_from([0, 1_500_000, 6_000_000]),
+    stall_ns=st.sampled_from([20_000_000, 150_000_000]),
+    stall_per_block=st.sampled_from([0.0, 0.3, 1.0]))
+
+
+@settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(stream=_streams(), timing=_TIMINGS, escape_count=st.sampled_from([0, 1, 2, 3, 3]),
+       seed=st.integers(0, 2**31 - 1))
+def test_receive_many_equals_receive_per_byte(stream, timing, escape_count, seed):
+    escape_char, batches, advances = stream
+    _batched_equals_per_byte(timing, escape_char, escape_count, seed, batches, advances)
+
+
+def test_the_batched_comparison_reaches_every_path():
+    # One stream that drops bytes at the wrong baud, overflows the ring in a stall, writes
+    # blocks, syncs when idle and finally escapes: batched and per byte still agree.
+    timing = SdTiming(sd_init_ns=1_000_000, config_ns=1_000_000, stall_per_block=1.0,
+                      stall_ns=50_000_000)
+    events = [(k * BYTE_NS, 65 + k % 26) for k in range(3000)]  # from t=0: before ready
+    t = events[-1][0] + 2 * IDLE_SYNC_NS  # past the card stalls, then the idle sync
+    events += [(t + k * BYTE_NS, b) for k, b in enumerate(b"tail+++more")]
+    batches = [events[k:k + 37] for k in range(0, len(events), 37)]
+    advances = [batch[-1][0] for batch in batches]
+    one = _batched_equals_per_byte(timing, PLUS, 3, 1, batches, advances)
+    s = one.stats
+    assert s.dropped_wrong_baud and s.dropped_ring_full and s.stalls and s.block_writes
+    assert s.syncs >= 2 and s.dropped_not_logging == len(b"more")
+    assert bytes(one.tx).endswith(b"~>")

@@ -8,7 +8,8 @@
 Components meet only at these wires, each event stamped with its integer-ns time; none reads
 another's state. The plant advances in fixed steps (`plant_dt_ns`); in each step every wire
 delivers the events due inside it, the firmware and the ESCs run to the step's end, and the
-plant integrates with the MOSFET duties held over the step. Everything random draws from one
+plant integrates with each MOSFET's time-weighted mean duty over the step
+(`mean_duty`). Everything random draws from one
 numpy Generator seeded by the scenario (or `--seed`), so a scenario and seed give the same
 card bytes and truth every time.
 
@@ -27,12 +28,13 @@ of 256 ticks, and OCR0A = 0 disconnects the pin (the ESC model's convention for 
 
 from __future__ import annotations
 
+import gc
 import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from math import gcd
-from typing import Any
+from typing import Any, Final
 
 import numpy as np
 
@@ -50,9 +52,14 @@ from tools.cosim.links import AltitudePilot, ImuLink, PpmTransmitter, stick_widt
 from tools.cosim.openlog_device import OpenLogDevice, SdCard, SdTiming
 from tools.scenario import CHANNELS, Scenario, ScenarioError
 
-NS_PER_S = 1_000_000_000
-VN100_BAUD = 115200  # the VN-100's own UART is crystal-exact
-FIRMWARE_CHANNEL_NAMES = dict(zip(("thr", "ail", "ele", "rud", "aux1", "aux2", "aux3"),
+NS_PER_S: Final = 1_000_000_000
+VN100_BAUD: Final = 115200  # the VN-100's own UART is crystal-exact
+# The plant's step, matched to its dynamics: the fastest are the motors (t_m = 82 ms) and the
+# attitude loop (about 1 Hz); RK4 at 5 ms with the step's mean duty is as close to a 5 kHz
+# reference as 1 kHz is (python -m tools.plant_step_study), and the VN-100's 200 Hz samples
+# fall on step boundaries, so each measures the truth at its own instant.
+DEFAULT_PLANT_RATE_HZ: Final = 200
+FIRMWARE_CHANNEL_NAMES: Final = dict(zip(("thr", "ail", "ele", "rud", "aux1", "aux2", "aux3"),
                                   CHANNELS, strict=True))
 
 
@@ -102,7 +109,7 @@ def _hover_stick_us(params, settings: FirmwareSettings) -> float:
     return 1000.0 + 1000.0 * duty
 
 
-COMPONENTS: tuple[str, ...] = ("plant", "codecs", "firmware", "openlog")
+COMPONENTS: Final[tuple[str, ...]] = ("plant", "codecs", "firmware", "openlog")
 
 
 class ComponentClock:
@@ -142,7 +149,8 @@ class Flight:
 
     def __init__(self, scenario: Scenario, *, seed: int | None = None,
                  duration_s: float | None = None, card: SdCard | None = None,
-                 openlog_eeprom: bytearray | None = None, plant_dt_ns: int = 1_000_000,
+                 openlog_eeprom: bytearray | None = None,
+                 plant_dt_ns: int = NS_PER_S // DEFAULT_PLANT_RATE_HZ,
                  vehicle_path: str | None = None, sd_timing: SdTiming | None = None,
                  fast: bool = True, clock: ComponentClock | None = None) -> None:
         self.scenario = scenario
@@ -200,9 +208,17 @@ class Flight:
     def run(self, progress: Callable[[float], None] | None = None,
             truth_rate_hz: int = 100) -> FlightResult:
         """Fly the whole duration; the card, truth (at `truth_rate_hz`) and every component."""
-        if self.fast:
-            return self._run_fast(progress, truth_rate_hz)
-        return self._run_reference(progress, truth_rate_hz)
+        # The loop makes millions of short-lived objects and no reference cycles; at the
+        # default gen-0 threshold (700) the cyclic collector would also rescan the growing
+        # truth, tick and stick lists over and over. A higher threshold for the flight only.
+        thresholds = gc.get_threshold()
+        gc.set_threshold(max(thresholds[0], 50_000), *thresholds[1:])
+        try:
+            if self.fast:
+                return self._run_fast(progress, truth_rate_hz)
+            return self._run_reference(progress, truth_rate_hz)
+        finally:
+            gc.set_threshold(*thresholds)
 
     def _result(self) -> FlightResult:
         return FlightResult(
@@ -223,6 +239,7 @@ class Flight:
         t = 0
         steps = self.duration_ns // dt
         report_every = max(1, steps // 200)
+        mean = [0.0, 0.0, 0.0, 0.0]
         for step in range(steps):
             t_end = t + dt
             state = plant.state
@@ -255,12 +272,10 @@ class Flight:
                         esc.feed_edge(t_e, level)
                 esc.advance(t_end)
                 events = esc.take_duty_events()
-                if events:
-                    self._esc_events += len(events)
-                    ocr = events[-1][1]
-                    self._esc_duty[ch] = 0.0 if ocr == 0 else (ocr + 1) / 256.0
+                self._esc_events += len(events)
+                mean[ch], self._esc_duty[ch] = mean_duty(self._esc_duty[ch], events, t, t_end)
             force, moment = _disturbance(sc, t_s)
-            plant.step(tuple(self._esc_duty), wind_force_n=force, wind_moment_nm=moment)
+            plant.step(tuple(mean), wind_force_n=force, wind_moment_nm=moment)
             t = t_end
             if progress is not None and step % report_every == 0:
                 progress(step / steps)
@@ -302,8 +317,7 @@ class Flight:
         sensor_update = self.sensor.update_stepped
         uart_rx_bytes, ppm_edge, run_until = fw.uart_rx_bytes, fw.ppm_edge, fw.run_until
         edges_all = fw.pwm_timers.edges_all
-        esc_feed = [esc.feed_edge for esc in escs]
-        esc_advance = [esc.advance for esc in escs]
+        esc_feed = [esc.feed_edges for esc in escs]
         receive_many, ol_advance = openlog_dev.receive_many, openlog_dev.advance
         clock = self.clock
         if clock is not None:
@@ -315,11 +329,11 @@ class Flight:
             uart_rx_bytes, ppm_edge = w("firmware", uart_rx_bytes), w("firmware", ppm_edge)
             run_until, edges_all = w("firmware", run_until), w("firmware", edges_all)
             esc_feed = [w("firmware", fn) for fn in esc_feed]
-            esc_advance = [w("firmware", fn) for fn in esc_advance]
             receive_many, ol_advance = w("openlog", receive_many), w("openlog", ol_advance)
         bytes_for = self.imu_link.bytes_for
         ppm_edges_until = self.ppm_tx.edges_until
         widths = self._widths
+        mean = [0.0, 0.0, 0.0, 0.0]
         t = 0
         steps = self.duration_ns // dt
         report_every = max(1, steps // 200)
@@ -352,24 +366,25 @@ class Flight:
             pins = edges_all(-((-t * num) // den), -((-t_end * num) // den))
             for ch in range(4):
                 level_now = pwm_level[ch]
-                feed = esc_feed[ch]
+                changes = []
                 for c_e, level in pins[ch]:
                     if level != level_now:
                         level_now = level
-                        feed(c_e * den // num, level)
+                        changes.append((c_e * den // num, level))
                 pwm_level[ch] = level_now
                 esc = escs[ch]
-                esc_advance[ch](t_end)
+                esc_feed[ch](changes, t_end)
                 if esc.duty_events:
                     events = esc.take_duty_events()
                     self._esc_events += len(events)
-                    ocr = events[-1][1]
-                    esc_duty[ch] = 0.0 if ocr == 0 else (ocr + 1) / 256.0
+                    mean[ch], esc_duty[ch] = mean_duty(esc_duty[ch], events, t, t_end)
+                else:
+                    mean[ch] = esc_duty[ch]
             if disturbed:
                 force, moment = _disturbance(sc, t_s)
-                step(tuple(esc_duty), force, moment)
+                step(tuple(mean), force, moment)
             else:
-                step(tuple(esc_duty), no_force, no_force)
+                step(tuple(mean), no_force, no_force)
             t = t_end
             if progress is not None and step_i % report_every == 0:
                 progress(step_i / steps)
@@ -378,6 +393,34 @@ class Flight:
         if progress is not None:
             progress(1.0)
         return self._result()
+
+
+def ocr_duty(ocr: int) -> float:
+    """MOSFET duty of an ESC OCR0A (module docstring: 0 is off, else (OCR + 1) / 256)."""
+    return 0.0 if ocr == 0 else (ocr + 1) / 256.0
+
+
+def mean_duty(duty0: float, events: list[tuple[int, int]], t0_ns: int,
+              t1_ns: int) -> tuple[float, float]:
+    """(mean duty over [t0, t1), duty at t1) from the duty at t0 and the OCR0A changes inside.
+
+    The plant holds one duty per step; the time-weighted mean keeps the energy and the timing
+    of a change inside the step, where the last value would move it to the step's start.
+    """
+    if not events:
+        return duty0, duty0
+    acc = 0.0
+    prev = t0_ns
+    d = duty0
+    for t_e, ocr in events:
+        te = t_e if t_e > prev else prev
+        if te > t1_ns:
+            te = t1_ns
+        acc += d * (te - prev)
+        prev = te
+        d = ocr_duty(ocr)
+    acc += d * (t1_ns - prev)
+    return acc / (t1_ns - t0_ns), d
 
 
 def _vertical_speed_ned(state) -> float:

@@ -20,6 +20,7 @@ PID's output (floats are fine here: this is the ground, not the AVR).
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Final
 
 import numpy as np
 
@@ -31,13 +32,13 @@ from firmware_model.uart_sampling import (
 )
 from plant.sensors import Vn100Sample
 from protocols import ppm, vn100
-from protocols.vn100.binary import FixedBinaryEncoder
+from protocols.vn100.fixed import FixedBinaryEncoder
 from tools.scenario import CHANNELS, REST_US, Pilot, Scenario
 
-BITS_PER_BYTE = 10  # 8N1
+BITS_PER_BYTE: Final = 10  # 8N1
 # The VN-100 binary output the firmware is configured for (yaw/pitch/roll, rates, accel).
-_BINARY_KEYS = ("yaw_pitch_roll", "angular_rate", "accel")
-NS_PER_S = 1_000_000_000
+_BINARY_KEYS: Final = ("yaw_pitch_roll", "angular_rate", "accel")
+NS_PER_S: Final = 1_000_000_000
 
 
 @dataclass
@@ -110,7 +111,7 @@ class ImuLink:
             c.bytes_sent += n
             self._busy_until = start + offsets[n - 1]
             if start + offsets[0] >= floor_ns:
-                return [(start + off, byte) for off, byte in zip(offsets, frame, strict=False)]
+                return [(start + offsets[i], frame[i]) for i in range(n)]
             out = []
             for off, byte in zip(offsets, frame, strict=False):
                 t = start + off
@@ -190,7 +191,7 @@ class PpmTransmitter:
         self.frames = 0
         self.frames_suppressed = 0
         self.last_widths_us: tuple[int, ...] = ()
-        self.encode_frame = ppm.encode_frame  # an attribute, so a profiler can wrap it
+        self.encode_frame = ppm.frame_edge_times  # an attribute, so a profiler can wrap it
 
     def edges_until(self, t_end_ns: int, sticks_us) -> list[tuple[int, int]]:
         """Edges of every frame starting before `t_end_ns`; `sticks_us(t_ns)` gives widths."""
@@ -205,8 +206,7 @@ class PpmTransmitter:
             widths = tuple(int(round(w)) for w in sticks_us(t0))
             self.last_widths_us = widths
             self.frames += 1
-            edges = self.encode_frame(list(widths[: fmt.channels]), fmt, t0)
-            out.extend((e.t_ns, e.level) for e in edges)
+            out.extend(self.encode_frame(list(widths[: fmt.channels]), fmt, t0))
         return out
 
 

@@ -23,6 +23,10 @@ What it models, from OpenLog.ino (WIRE_FORMATS §2 [OL]):
   count, `~` is sent, and OpenLog sits in its command shell (further bytes are counted, not
   recorded).
 
+`receive(t, byte)` is the model, a byte at a time; `receive_many` gives the same card, stats
+and escapes for a batch of bytes at a fraction of the cost (it does per read what `receive` does
+per byte; the tests hold the two equal on random streams).
+
 Timing figures the source does not give are marked [UNCONFIRMED] where they are defined.
 Time is integer nanoseconds; the device never reads a wall clock.
 """
@@ -30,8 +34,9 @@ Time is integer nanoseconds; the device never reads a wall clock.
 from __future__ import annotations
 
 import random
-from bisect import bisect_right
+from bisect import bisect_left, bisect_right
 from dataclasses import dataclass, field
+from operator import itemgetter
 
 from firmware_model.uart_sampling import ReceiverTiming, SenderBaud, analyse_link
 from firmware_model.usart import usart_setting_for
@@ -108,6 +113,26 @@ class OpenLogStats:
     max_ring_fill: int = 0
     config_rewritten: bool = False
     config_corrections: int = 0
+
+
+_time = itemgetter(0)  # of a (t_ns, byte) event
+_byte = itemgetter(1)
+
+
+def _run_cuts(events: list[tuple[int, int]], min_gap: int) -> list[int] | None:
+    """The indices j whose gap from event j-1 is below `min_gap` or past the idle sync: a run
+    of one-byte reads cannot go on into them. None when the events are not in time order."""
+    cuts = []
+    prev = events[0][0]
+    for j in range(1, len(events)):
+        t = events[j][0]
+        gap = t - prev
+        if gap < 0:
+            return None
+        if gap < min_gap or gap > IDLE_SYNC_NS:
+            cuts.append(j)
+        prev = t
+    return cuts
 
 
 def virgin_eeprom() -> bytearray:
@@ -258,49 +283,123 @@ class OpenLogDevice:
         self._last_rx = t_ns
 
     def receive_many(self, events: list[tuple[int, int]]) -> None:
-        """`receive(t_ns, byte)` for each (t_ns, byte) in time order, batched: the recording
-        loop runs only at the bytes where `advance` would do something (a chunk due, or the
-        idle sync), so the drop decisions and chunk boundaries are those of per-byte calls."""
-        if not events:
+        """`receive(t_ns, byte)` for each (t_ns, byte) in time order, in bulk.
+
+        Bit-exact with the per-byte calls, because each step is what they would do:
+        - `advance(t)` is the first thing `receive(t, ...)` does, so it may be run before any
+          byte; it is run where the loop is free at the byte (a read due, or the idle sync).
+        - Bytes arriving while the loop is busy only go into the ring, or are dropped once it
+          holds 511: all of them up to the loop's next read are taken in one slice.
+        - A byte reaching an idle loop with an empty ring is read alone at its arrival; so is
+          each next byte that arrives after that read ends (gap >= `chunk_ns`) and before the
+          idle sync could fire (gap <= 500 ms), up to the byte that completes an SD block (its
+          write makes the loop busy). Such a run of one-byte reads is written in one slice. The
+          escape char is not in a run: it is read alone through `_consume`, which feeds it to
+          the detector (a one-byte chunk of anything else just clears the count).
+        Bytes before OpenLog's UART matches the sender, and events out of time order, go
+        through `receive` one by one.
+        """
+        n = len(events)
+        if n == 0:
             return
-        if not self._powered:
-            for t_ns, byte in events:
-                self.receive(t_ns, byte)
+        ok_from = self._baud_ok_from if self._powered else None
+        if ok_from is None:  # off, or never at the sender's baud: every byte is dropped
+            self._receive_each(events, 0, n)
             return
+        chunk_ns = self.timing.chunk_ns
+        min_gap = chunk_ns if chunk_ns > 0 else 0  # a smaller gap ends a run of one-byte reads
+        t = events[0][0]
+        regular = events[-1][0] - t <= IDLE_SYNC_NS
+        if regular:
+            prev = t - min_gap
+            for t, _ in events:
+                if t - prev < min_gap:
+                    regular = False
+                    break
+                prev = t
+        cuts: list[int] = []  # the indices that cannot extend the run of the byte before
+        if not regular:
+            found = _run_cuts(events, min_gap)
+            if found is None:  # not in time order: the bulk steps do not apply
+                self._receive_each(events, 0, n)
+                return
+            cuts = found
+        i = 0
+        if events[0][0] < ok_from:  # OpenLog's UART not yet at the sender's baud
+            i = bisect_left(events, ok_from, key=_time)
+            self._receive_each(events, 0, i)
+        data = bytes(map(_byte, events))
         st = self.stats
-        ring = self._ring
-        times = self._ring_times
-        ok_from = self._baud_ok_from
-        full = RX_RING_BYTES - 1  # a ring of N holds N-1 bytes
-        advance = self.advance
-        for t_ns, byte in events:
-            # advance(t_ns) is a no-op unless a chunk is due or the idle sync fires
-            if ring:
-                if self._busy_until <= t_ns:
-                    advance(t_ns)
+        ring, times = self._ring, self._ring_times
+        detector = self._escape
+        esc = detector.escape_char
+        escaping = detector.count != 0
+        next_esc = data.find(esc, i) if escaping else -1
+        if next_esc < 0:
+            next_esc = n
+        cut_at = 0
+        next_cut = cuts[0] if cuts else n
+        while i < n:
+            t = events[i][0]
+            busy = self._busy_until
+            if busy <= t and (ring or self._logging
+                              and t - max(self._last_rx, busy) > IDLE_SYNC_NS):
+                self.advance(t)  # what receive(t, ...) does first: the reads due, the idle sync
+                busy = self._busy_until
+            if busy > t:
+                # The loop is busy: every byte before it is free goes into the ring or is lost.
+                k = bisect_left(events, busy, i + 1, n, key=_time)
+                count = k - i
+                room = RX_RING_BYTES - 1 - len(ring)  # a ring of N holds N-1 bytes
+                take = count if count < room else room
+                if take > 0:
+                    ring.extend(data[i:i + take])
+                    times.extend(map(_time, events[i:i + take]))
+                st.received += count
+                st.dropped_ring_full += count - take
+                if len(ring) > st.max_ring_fill:
+                    st.max_ring_fill = len(ring)
+                self._last_rx = events[k - 1][0]
+                i = k
+                continue
+            # The ring is empty (advance left no read due) and the loop idle at t.
+            if st.max_ring_fill < 1:
+                st.max_ring_fill = 1
+            if next_esc < i:  # passed while the loop was busy
+                next_esc = data.find(esc, i)
+                if next_esc < 0:
+                    next_esc = n
+            if next_esc == i:
+                st.received += 1
+                self._last_rx = t
+                self._busy_until = self._consume(t, data[i:i + 1])
+                i += 1
+                continue
+            if next_cut <= i:
+                cut_at = bisect_right(cuts, i, cut_at)
+                next_cut = cuts[cut_at] if cut_at < len(cuts) else n
+            end = next_esc if next_esc < next_cut else next_cut
+            name = self.log_name
+            if self._logging and name is not None:
+                block_end = i + SD_BLOCK_BYTES - self._cache_fill  # the byte before fills a block
+                if block_end < end:
+                    end = block_end
+                t = events[end - 1][0]
+                self._busy_until = self._append(name, data[i:end], t + chunk_ns)
+                if escaping and detector.received:
+                    detector.reset()  # each of these one-byte chunks is not the escape char
             else:
-                if self._logging and t_ns - max(self._last_rx, self._busy_until) > IDLE_SYNC_NS:
-                    advance(t_ns)
-                if self._busy_until <= t_ns and ok_from is not None and t_ns >= ok_from:
-                    # An idle loop reads a byte arriving into an empty ring by itself at its
-                    # arrival, whenever the next advance comes: do that read now.
-                    st.received += 1
-                    if st.max_ring_fill < 1:
-                        st.max_ring_fill = 1
-                    self._last_rx = t_ns
-                    self._busy_until = self._consume(t_ns, bytes((byte,)))
-                    continue
-            st.received += 1
-            if ok_from is None or t_ns < ok_from:
-                st.dropped_wrong_baud += 1
-            elif len(ring) >= full:
-                st.dropped_ring_full += 1
-            else:
-                ring.append(byte)
-                times.append(t_ns)
-            if len(ring) > st.max_ring_fill:
-                st.max_ring_fill = len(ring)
-            self._last_rx = t_ns
+                t = events[end - 1][0]
+                self._busy_until = t + chunk_ns
+                st.dropped_not_logging += end - i
+            st.received += end - i
+            self._last_rx = t
+            i = end
+
+    def _receive_each(self, events: list[tuple[int, int]], start: int, stop: int) -> None:
+        """`receive` for events[start:stop], one by one."""
+        for t_ns, byte in events[start:stop]:
+            self.receive(t_ns, byte)
 
     def advance(self, t_ns: int) -> None:
         """Run OpenLog's recording loop up to `t_ns`."""
@@ -334,30 +433,37 @@ class OpenLogDevice:
 
     def _consume(self, now: int, chunk: bytes) -> int:
         """One `appendFile` read of `chunk` starting at `now`; returns when the loop is free."""
-        tm, st = self.timing, self.stats
-        busy = now + tm.chunk_ns
-        n = len(chunk)
-        if not self._logging:
-            st.dropped_not_logging += n
+        busy = now + self.timing.chunk_ns
+        name = self.log_name
+        if not self._logging or name is None:  # a log file is open whenever logging
+            self.stats.dropped_not_logging += len(chunk)
             return busy
-        self.card.files[self.log_name] += chunk
-        st.recorded += n
-        self._cache_fill += n
-        while self._cache_fill >= SD_BLOCK_BYTES:
-            self._cache_fill -= SD_BLOCK_BYTES
+        busy = self._append(name, chunk, busy)
+        if self._escape.feed(chunk):
+            self._sync()
+            log = self.card.files[name]
+            keep = max(0, len(log) - self._escape.count)
+            del log[keep:]
+            self.card.dir_sizes[name] = keep
+            self.tx += openlog.ESCAPE_ACK + openlog.COMMAND_PROMPT
+            self._logging = False
+        return busy
+
+    def _append(self, name: str, data: bytes, busy: int) -> int:
+        """Write `data` to the log file `name` through the 512-byte cache; returns `busy` (ns)
+        plus the block writes (and their stalls) that filling the cache makes."""
+        tm, st = self.timing, self.stats
+        self.card.files[name] += data
+        st.recorded += len(data)
+        fill = self._cache_fill + len(data)
+        while fill >= SD_BLOCK_BYTES:
+            fill -= SD_BLOCK_BYTES
             st.block_writes += 1
             busy += tm.block_write_ns
             if self._rng.random() < tm.stall_per_block:
                 st.stalls += 1
                 busy += tm.stall_ns
-        if self._escape.feed(chunk):
-            self._sync()
-            name = self.log_name
-            keep = max(0, len(self.card.files[name]) - self.config.escape_count)
-            del self.card.files[name][keep:]
-            self.card.dir_sizes[name] = keep
-            self.tx += openlog.ESCAPE_ACK + openlog.COMMAND_PROMPT
-            self._logging = False
+        self._cache_fill = fill
         return busy
 
     def _sync(self) -> None:
