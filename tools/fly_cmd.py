@@ -25,6 +25,7 @@ from tools.budget_cmd import build_budget_report
 from tools.cosim.flight import DEFAULT_PLANT_RATE_HZ, Flight, FlightResult
 from tools.cosim.openlog_device import EEPROM_BYTES, SdCard
 from tools.cosim.outcome import find_crash, truth_array
+from tools.native import status as native_status
 from tools.scenario import ScenarioError, builtin_scenarios, load_scenario
 
 EEPROM_FILE = "openlog_eeprom.bin"
@@ -154,7 +155,7 @@ def summarise(result: FlightResult, budget: dict[str, Any], wall_s: float) -> li
     lines = [
         f"scenario {result.scenario.name} ({result.scenario.description or 'no description'})",
         f"flew {sim_s:.1f} s simulated in {wall_s:.1f} s ({sim_s / wall_s:.1f}x real time), "
-        f"seed {result.seed}",
+        f"seed {result.seed}, {native_status().label}",
         f"altitude max {max(alt, default=0.0):.2f} m, airborne {len(airborne) / 100:.1f} s, "
         f"max tilt in the air {tilt:.2f} deg, battery {truth[-1][idx['vbat']]:.2f} V "
         f"soc {100 * truth[-1][idx['soc']]:.0f} %",
