@@ -107,7 +107,7 @@ class Vn100Config:
         return (Vn100Config, tuple(getattr(self, f.name) for f in fields(self) if f.init))
 
 
-@dataclass(frozen=True)
+@dataclass(init=False)  # its own __init__, as PlantState's
 class Vn100Sample:
     """One VN-100 output: emitted at time_ns, measured at measured_ns (ns since power-on)."""
 
@@ -122,6 +122,27 @@ class Vn100Sample:
     mag_gauss: tuple[float, float, float]
     temperature_c: float
     pressure_kpa: float
+
+    def __init__(self, time_ns: int, measured_ns: int,
+                 yaw_pitch_roll_deg: tuple[float, float, float],
+                 quaternion_xyzw: tuple[float, float, float, float],
+                 angular_rate_rad_s: tuple[float, float, float],
+                 accel_m_s2: tuple[float, float, float],
+                 uncomp_accel_m_s2: tuple[float, float, float],
+                 uncomp_gyro_rad_s: tuple[float, float, float],
+                 mag_gauss: tuple[float, float, float], temperature_c: float,
+                 pressure_kpa: float) -> None:
+        self.time_ns = time_ns
+        self.measured_ns = measured_ns
+        self.yaw_pitch_roll_deg = yaw_pitch_roll_deg
+        self.quaternion_xyzw = quaternion_xyzw
+        self.angular_rate_rad_s = angular_rate_rad_s
+        self.accel_m_s2 = accel_m_s2
+        self.uncomp_accel_m_s2 = uncomp_accel_m_s2
+        self.uncomp_gyro_rad_s = uncomp_gyro_rad_s
+        self.mag_gauss = mag_gauss
+        self.temperature_c = temperature_c
+        self.pressure_kpa = pressure_kpa
 
     def __reduce__(self) -> tuple[type[Vn100Sample], tuple[object, ...]]:
         # pickle and copy rebuild through __init__ (see PlantState.__reduce__)

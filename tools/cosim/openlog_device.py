@@ -308,27 +308,34 @@ class OpenLogDevice:
             return
         chunk_ns = self.timing.chunk_ns
         min_gap = chunk_ns if chunk_ns > 0 else 0  # a smaller gap ends a run of one-byte reads
+        # One pass for the bytes and the gaps: are they all in min_gap..500 ms (no cuts)?
         t = events[0][0]
         regular = events[-1][0] - t <= IDLE_SYNC_NS
+        buf = bytearray(n)
         if regular:
             prev = t - min_gap
-            for t, _ in events:
+            j = 0
+            for t, byte in events:
                 if t - prev < min_gap:
                     regular = False
                     break
+                buf[j] = byte
+                j += 1
                 prev = t
         cuts: list[int] = []  # the indices that cannot extend the run of the byte before
-        if not regular:
+        if regular:
+            data = bytes(buf)
+        else:
             found = _run_cuts(events, min_gap)
             if found is None:  # not in time order: the bulk steps do not apply
                 self._receive_each(events, 0, n)
                 return
             cuts = found
+            data = bytes(map(_byte, events))
         i = 0
         if events[0][0] < ok_from:  # OpenLog's UART not yet at the sender's baud
             i = bisect_left(events, ok_from, key=_time)
             self._receive_each(events, 0, i)
-        data = bytes(map(_byte, events))
         st = self.stats
         ring, times = self._ring, self._ring_times
         detector = self._escape
