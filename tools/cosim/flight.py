@@ -299,7 +299,6 @@ class Flight:
         no_force = (0.0, 0.0, 0.0)
         pilot = self.pilot
         escs = self.escs
-        pwm_level = self._pwm_level
         esc_duty = self._esc_duty
         truth = self._truth
         # FlightFirmware.pin_edges' conversions: first cycle at or after t; ns floor of a cycle
@@ -365,15 +364,9 @@ class Flight:
             ol_advance(t_end)
             pins = edges_all(-((-t * num) // den), -((-t_end * num) // den))
             for ch in range(4):
-                level_now = pwm_level[ch]
-                changes = []
-                for c_e, level in pins[ch]:
-                    if level != level_now:
-                        level_now = level
-                        changes.append((c_e * den // num, level))
-                pwm_level[ch] = level_now
+                # feed_edges skips entries that repeat the pin's level (the window's first)
+                esc_feed[ch]([(c_e * den // num, level) for c_e, level in pins[ch]], t_end)
                 esc = escs[ch]
-                esc_feed[ch](changes, t_end)
                 if esc.duty_events:
                     events = esc.take_duty_events()
                     self._esc_events += len(events)
