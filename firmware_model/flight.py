@@ -36,6 +36,7 @@ the nominal battery voltage setting (`battery_nominal_mv`), in firmware_model/mi
 
 from __future__ import annotations
 
+from bisect import bisect_right
 from collections import deque
 from collections.abc import Callable, Iterable
 from math import gcd
@@ -59,7 +60,9 @@ from firmware_model.vn100_rx import ImuSample, Vn100AsciiReceiver, Vn100BinaryRe
 __all__ = ["FlightFirmware", "FirmwareOutputs", "TickRecord", "TASKS", "FirmwareInputError"]
 
 TASKS: Final[tuple[str, ...]] = ("imu", "ppm", "checks", "control", "pwm", "log")
-_INF: Final = 1 << 62
+# "never": far beyond any flight (2**60 cycles is millennia) and still a short int under
+# mypyc, whose tagged ints box anything from 2**62 up and compare it through the slow path.
+_INF: Final = 1 << 60
 _U32: Final = 0xFFFFFFFF
 _V_CAPT: Final = VECTORS["TIMER1_CAPT"]
 _V_COMPA: Final = VECTORS["TIMER1_COMPA"]
@@ -86,21 +89,41 @@ class FirmwareInputError(FirmwareModelError):
     """An input event the chip cannot have seen (time going backwards, bad byte or level)."""
 
 
+def ns_to_cycle_ceil(t_ns: int, num: int, den: int) -> int:
+    """ceil(t_ns * num / den): the first CPU cycle at or after `t_ns` (num/den = F_CPU / 1e9
+    in lowest terms).
+
+    Split as t_ns = q * den + r so that no product has a large operand: mypyc multiplies
+    native ints in C only while both operands are non-negative and below 2**30, and takes a
+    boxed slow path (hundreds of instructions) otherwise, which every ns time past 1.07 s is.
+    """
+    q = t_ns // den
+    return q * num + ((t_ns - q * den) * num + den - 1) // den
+
+
 class FirmwareOutputs(Record):
     """What left the chip in one run_until window.
 
-    tx: (t_ns, byte) at each byte's stop-bit end on the TX line (to the OpenLog);
-    pwm: (t_ns, channel, ocr) when a new compare value takes effect (channel 0..3 = motor 1..4,
-    OC0A, OC0B, OC2A, OC2B); ticks: loop ticks that completed in the window.
+    tx_times, tx_data: the UART TX bytes (to the OpenLog), each with the ns at which its stop
+    bit ends, as two parallel sequences (the wire's bulk form: no object per byte); `tx` gives
+    them as (t_ns, byte) pairs. pwm: (t_ns, channel, ocr) when a new compare value takes
+    effect (channel 0..3 = motor 1..4, OC0A, OC0B, OC2A, OC2B); ticks: loop ticks that
+    completed in the window.
     """
 
-    _fields = ("tx", "pwm", "ticks")
+    _fields = ("tx_times", "tx_data", "pwm", "ticks")
 
-    def __init__(self, tx: list[tuple[int, int]], pwm: list[tuple[int, int, int]],
+    def __init__(self, tx_times: list[int], tx_data: bytes, pwm: list[tuple[int, int, int]],
                  ticks: int) -> None:
-        self.tx = tx
+        self.tx_times = tx_times
+        self.tx_data = tx_data
         self.pwm = pwm
         self.ticks = ticks
+
+    @property
+    def tx(self) -> list[tuple[int, int]]:
+        """The TX bytes as (stop-bit end ns, byte), in time order."""
+        return list(zip(self.tx_times, self.tx_data, strict=True))
 
 
 class TickRecord(Record):
@@ -213,7 +236,7 @@ class FlightFirmware:
         self.now = 0  # CPU cycle the model has reached
         self._input_floor = 0  # inputs before this cycle are in the simulated past
         self._rx_t: list[int] = []
-        self._rx_b = bytearray()
+        self._rx_b: list[int] = []  # a list: compiled, indexing it is a primitive (not so a bytearray's)
         self._rx_i = 0
         self._cap_t: list[int] = []
         self._cap_v: list[int] = []
@@ -225,7 +248,11 @@ class FlightFirmware:
         self.missed_ticks = 0
         self._isr_end = 0
         self._script: deque[list] = deque()
-        self._tx_out: deque[tuple[int, int]] = deque()  # (t_ns, byte) on the TX line
+        # the TX line: each byte's stop-bit end (ns) and the byte, drained by run_until (a
+        # list, not a bytearray: compiled, list.append is a primitive, bytearray.append a
+        # generic method call costing ~30x more)
+        self._tx_t: list[int] = []
+        self._tx_b: list[int] = []
         self._pwm_out: deque[tuple[int, int, int]] = deque()
         self._boot_pending = self.logger.header
         self.booted_cycle: int | None = None
@@ -250,7 +277,7 @@ class FlightFirmware:
 
     def _to_cycle(self, t_ns: int) -> int:
         """First cycle at or after t_ns."""
-        return -((-t_ns * self._ns_num) // self._ns_den)
+        return ns_to_cycle_ceil(t_ns, self._ns_num, self._ns_den)
 
     def _to_ns(self, cycle: int) -> int:
         return cycle * self._ns_den // self._ns_num
@@ -273,9 +300,9 @@ class FlightFirmware:
         num, den = self._ns_num, self._ns_den
         last = self._rx_t[-1] if len(self._rx_t) > self._rx_i else self._input_floor
         times = []
-        data = bytearray()
+        data: list[int] = []
         for t_ns, byte in evs:
-            cyc = -((-t_ns * num) // den)  # _to_cycle, inline: this runs for every RX byte
+            cyc = ns_to_cycle_ceil(t_ns, num, den)
             if cyc < last:
                 raise FirmwareInputError("uart_rx_bytes: times must not decrease or be in the "
                                          "past")
@@ -285,7 +312,28 @@ class FlightFirmware:
             times.append(cyc)
             data.append(byte)
         self._rx_t.extend(times)
-        self._rx_b += data
+        self._rx_b.extend(data)
+
+    def uart_rx_block(self, times_ns: list[int], data: bytes) -> None:
+        """`uart_rx_bytes` with the events as two parallel sequences: each byte of `data` and
+        its stop-bit time (the RX wire's bulk form: no tuple per byte)."""
+        if len(times_ns) != len(data):
+            raise FirmwareInputError(f"uart_rx_block: {len(times_ns)} times for {len(data)} "
+                                     "bytes")
+        num, den = self._ns_num, self._ns_den
+        last = self._rx_t[-1] if len(self._rx_t) > self._rx_i else self._input_floor
+        if num == 1:  # F_CPU divides 1 GHz (8 MHz: 125 ns a cycle): one division per byte
+            dm1 = den - 1
+            cycles = [(t + dm1) // den for t in times_ns]
+        else:
+            cycles = [ns_to_cycle_ceil(t, num, den) for t in times_ns]
+        for cyc in cycles:
+            if cyc < last:
+                raise FirmwareInputError("uart_rx_block: times must not decrease or be in the "
+                                         "past")
+            last = cyc
+        self._rx_t.extend(cycles)
+        self._rx_b.extend(data)
 
     def ppm_edge(self, t_ns: int, level: int) -> None:
         """The ICP1 pin (PPM from the receiver) takes `level` at t_ns."""
@@ -350,7 +398,8 @@ class FlightFirmware:
         elif kind == 2:
             end = ic.service(req, _V_UDRE, self._udre_isr)
             done, byte = self.usart.udre_isr(end)
-            self._tx_out.append((done * self._ns_den // self._ns_num, byte))
+            self._tx_t.append(done * self._ns_den // self._ns_num)
+            self._tx_b.append(byte)
         else:
             end = ic.service(req, _V_COMPA, self._compa_isr)
             self._compa_next += self._compa_period
@@ -425,13 +474,15 @@ class FlightFirmware:
         rx_b = self._rx_b
         i = self._rx_i
         n = len(rx_t)
-        # The rings change only here while the loop runs: bytes put into the RX ring are
-        # collected in new_b/new_t and bytes taken from the TX ring are counted in k, and both
-        # are applied in bulk (before done() looks at the USART, and at the end).
+        # The rings change only here while the loop runs, and are updated in bulk (before
+        # done() looks at the USART, and at the end): the bytes put into the RX ring are
+        # rx_b[run0:run0 + len(new_t)] (a full ring stays full until the main loop reads it,
+        # so the bytes put are a prefix of those read; new_t holds their put cycles), and
+        # the k bytes taken from the TX ring are its first k.
         ring = usart.rx_ring
         ring_times = usart.rx_ring_times
         ring_len = len(ring)
-        new_b: list[int] = []
+        run0 = i
         new_t: list[int] = []
         rx_cap = usart.rx_size - 1
         txr = usart.tx_ring
@@ -444,7 +495,8 @@ class FlightFirmware:
         bc = usart.byte_cycles
         shift_end = usart.shift_end
         udr_empty = usart.udr_empty_at
-        tx_out = self._tx_out
+        tx_t = self._tx_t
+        tx_b = self._tx_b
         ns_num, ns_den = self._ns_num, self._ns_den
         rx_runs = rx_lat = rx_max = ud_runs = ud_lat = ud_max = 0
         put = drops = 0
@@ -482,7 +534,6 @@ class FlightFirmware:
                 if lat > rx_max:
                     rx_max = lat
                 if ring_len < rx_cap:
-                    new_b.append(rx_b[i])
                     new_t.append(end)
                     ring_len += 1
                     put += 1
@@ -496,12 +547,11 @@ class FlightFirmware:
                 ud_lat += lat
                 if lat > ud_max:
                     ud_max = lat
-                byte = txr[k]
                 k += 1
                 s0 = end if end > shift_end else shift_end
                 shift_end = s0 + bc
                 udr_empty = s0
-                tx_out.append((shift_end * ns_den // ns_num, byte))
+                tx_t.append(shift_end * ns_den // ns_num)
             busy = end + 1
             if ring_len >= want_n:
                 hit = True
@@ -509,12 +559,13 @@ class FlightFirmware:
             if done is not None:
                 usart.shift_end = shift_end
                 usart.udr_empty_at = udr_empty
-                if new_b:
-                    ring.extend(new_b)
+                if new_t:
+                    ring.extend(rx_b[run0:run0 + len(new_t)])
                     ring_times.extend(new_t)
-                    new_b = []
                     new_t = []
+                run0 = i
                 if k:
+                    tx_b.extend(txr[:k])
                     del txr[:k]
                     del txt[:k]
                     k = 0
@@ -522,10 +573,11 @@ class FlightFirmware:
                     hit = True
                     break
                 tx_n = len(txr)
-        if new_b:
-            ring.extend(new_b)
+        if new_t:
+            ring.extend(rx_b[run0:run0 + len(new_t)])
             ring_times.extend(new_t)
         if k:
+            tx_b.extend(txr[:k])
             del txr[:k]
             del txt[:k]
         if end >= 0:
@@ -599,10 +651,14 @@ class FlightFirmware:
             if not self._idle_step(limit):
                 break
         self._input_floor = limit
-        tx = []
-        out = self._tx_out  # (t_ns, byte): stamped in ns when the byte was shifted out
-        while out and out[0][0] <= t_ns:
-            tx.append(out.popleft())
+        # bytes are stamped in ns when shifted out, in order: those done by t_ns leave now
+        tx_t = self._tx_t
+        k = bisect_right(tx_t, t_ns)
+        tx_times = tx_t[:k]
+        tx_data = bytes(self._tx_b[:k])
+        if k:
+            del tx_t[:k]
+            del self._tx_b[:k]
         num, den = self._ns_num, self._ns_den
         pwm = []
         pout = self._pwm_out
@@ -613,10 +669,12 @@ class FlightFirmware:
         isr_new = self.interrupts.isr_cycles - self.meter.task_cycles("isr")
         if isr_new > 0:
             self.meter.charge_cycles(isr_new)
-        return FirmwareOutputs(tx, pwm, self._ticks_done - ticks_before)
+        return FirmwareOutputs(tx_times, tx_data, pwm, self._ticks_done - ticks_before)
 
     def _to_ns_cycle_floor(self, t_ns: int) -> int:
-        return (t_ns * self._ns_num) // self._ns_den
+        num, den = self._ns_num, self._ns_den
+        q = t_ns // den
+        return q * num + (t_ns - q * den) * num // den  # t_ns * num // den, small products
 
     def _run_script(self, limit: int) -> bool:
         script = self._script

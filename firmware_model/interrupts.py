@@ -60,6 +60,17 @@ class VectorStats:
     total_latency: int
 
 
+class _VectorTally:
+    """One vector's running statistics (a native object's int fields: updating them allocates
+    nothing, where an element of an int list is a boxed int replaced on every update)."""
+
+    def __init__(self) -> None:
+        self.runs = 0
+        self.cycles = 0
+        self.max_latency = 0
+        self.total_latency = 0
+
+
 class InterruptController:
     """Serialises ISRs on the one CPU and keeps per-vector statistics.
 
@@ -76,10 +87,7 @@ class InterruptController:
         self.busy_until = 0
         self.isr_cycles = 0
         size = max(VECTORS.values()) + 1
-        self._runs = [0] * size
-        self._cycles = [0] * size
-        self._max_latency = [0] * size
-        self._total_latency = [0] * size
+        self._tally = [_VectorTally() for _ in range(size)]
 
     def next_start(self, request_cycle: int) -> int:
         """The cycle an ISR requested at `request_cycle` could start, if chosen."""
@@ -111,33 +119,33 @@ class InterruptController:
         self.busy_until = end + MAIN_INSTRUCTIONS_BETWEEN
         self.isr_cycles += cost_cycles
         latency = start - request_cycle + RESPONSE_CYCLES + JMP_CYCLES
-        self._runs[vector] += 1
-        self._cycles[vector] += cost_cycles
-        self._total_latency[vector] += latency
-        if latency > self._max_latency[vector]:
-            self._max_latency[vector] = latency
+        t = self._tally[vector]
+        t.runs += 1
+        t.cycles += cost_cycles
+        t.total_latency += latency
+        if latency > t.max_latency:
+            t.max_latency = latency
         return end
 
     def account(self, vector: int, runs: int, cycles: int, max_latency: int,
                 total_latency: int) -> None:
         """Add the statistics of ISRs a caller serialised itself (a batched fast path that
         applied the same rule as `service`)."""
-        self._runs[vector] += runs
-        self._cycles[vector] += cycles
+        t = self._tally[vector]
+        t.runs += runs
+        t.cycles += cycles
         self.isr_cycles += cycles
-        self._total_latency[vector] += total_latency
-        if max_latency > self._max_latency[vector]:
-            self._max_latency[vector] = max_latency
+        t.total_latency += total_latency
+        if max_latency > t.max_latency:
+            t.max_latency = max_latency
 
     def stats(self) -> dict[str, VectorStats]:
         """Per-vector statistics of every vector that ran."""
         return {
-            VECTOR_NAMES[v]: VectorStats(
-                VECTOR_NAMES[v], self._runs[v], self._cycles[v], self._max_latency[v],
-                self._total_latency[v],
-            )
-            for v in range(len(self._runs))
-            if self._runs[v]
+            VECTOR_NAMES[v]: VectorStats(VECTOR_NAMES[v], t.runs, t.cycles, t.max_latency,
+                                         t.total_latency)
+            for v, t in enumerate(self._tally)
+            if t.runs
         }
 
     def load_ppm(self, elapsed_cycles: int) -> int:

@@ -136,9 +136,11 @@ class Usart0:
 
     def reset(self) -> None:
         """Power-on state: empty FIFO and rings, idle line, zero counters."""
-        self.rx_ring = bytearray()
+        # a list of byte values, not a bytearray: compiled, list.extend/append/index are
+        # primitives, the bytearray's are generic method calls
+        self.rx_ring: list[int] = []
         self.rx_ring_times: list[int] = []  # cycle each byte in the RX ring was put there
-        self.tx_ring = bytearray()
+        self.tx_ring: list[int] = []  # byte values, a list for the same reason as rx_ring
         self.tx_ring_times: list[int] = []  # when each queued byte became available (cycles)
         self.shift_end = 0  # cycle at which the TX shift register finishes its byte
         self.udr_empty_at = 0  # cycle at which UDR0 became (or becomes) empty
@@ -169,13 +171,13 @@ class Usart0:
         """The main loop reads every byte in the RX ring: (bytes, put cycle of each)."""
         data = bytes(self.rx_ring)
         times = self.rx_ring_times
-        self.rx_ring.clear()
+        self.rx_ring = []
         self.rx_ring_times = []
         return data, times
 
     def rx_unread(self, data: bytes, times: list[int]) -> None:
         """Give back bytes the main loop has not consumed yet (they stay first in the ring)."""
-        self.rx_ring[:0] = data
+        self.rx_ring[:0] = list(data)
         self.rx_ring_times[:0] = times
 
     # TX side ------------------------------------------------------------------------------
@@ -193,7 +195,7 @@ class Usart0:
         """Serial.write into the TX ring at `cycle`; returns how many bytes fitted."""
         n = min(len(data), self.tx_free())
         if n:
-            self.tx_ring += data[:n]
+            self.tx_ring.extend(data[:n])
             self.tx_ring_times.extend([cycle] * n)
             self.tx_queued += n
         return n

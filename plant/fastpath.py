@@ -101,6 +101,7 @@ class FastPlantModel:
         )
         self.tab_s: list[float] = list(ba.ocv_soc)
         self.tab_v: list[float] = list(ba.ocv_v)
+        self._seg = 1  # the OCV segment of the last call: the state of charge moves slowly
         self.v_full: float = ba.ocv_v[-1]
         self.fixed: bool = fixed_supply_v is not None
         self.fixed_v: float = fixed_supply_v if fixed_supply_v is not None else 0.0
@@ -124,7 +125,12 @@ class FastPlantModel:
         else:
             tab_s = self.tab_s
             tab_v = self.tab_v
-            k = bisect.bisect_right(tab_s, soc)
+            k = self._seg
+            # bisect_right's answer, from the last segment when soc is still inside it (a
+            # call to bisect from compiled code is a generic call, ~15x the two compares)
+            if not (k < len(tab_s) and tab_s[k - 1] <= soc < tab_s[k]):
+                k = bisect.bisect_right(tab_s, soc)
+                self._seg = k if 1 <= k < len(tab_s) else 1
             s0 = tab_s[k - 1]
             v0 = tab_v[k - 1]
             ocv = v0 + (tab_v[k] - v0) * (soc - s0) / (tab_s[k] - s0)

@@ -43,6 +43,8 @@ class FixedBinaryEncoder:
             1 << INT_BITS[m.element] if m.element in INT_BITS else 0
             for m in self.layout.members)
         self._has_f32 = any(m.element == "f32" for m in self.layout.members)
+        self._all_f32 = all(m.element == "f32" for m in self.layout.members)
+        self._n_values = sum(self._counts)
 
     def build(self, sample: Mapping[str, Any]) -> bytes:
         """One packet of this layout from `sample` (see the class docstring)."""
@@ -77,3 +79,32 @@ class FixedBinaryEncoder:
         if "groups" in sample or "fields" in sample:
             return build_binary(sample)  # the reference checks them against the layout
         return b"\xfa" + body + binascii.crc_hqx(body, 0).to_bytes(2, "big")
+
+    def build_flat(self, values: Sequence[Any]) -> bytes:
+        """`build` of the layout's values in order, flat (e.g. yaw, pitch, roll, p, q, r, ax,
+        ay, az), without the mapping: for an all-float32 layout, finite floats are packed
+        directly; anything else goes through `build` with the mapping, so every error is the
+        reference's."""
+        if self._all_f32 and len(values) == self._n_values:
+            for v in values:
+                if type(v) is not float or not math.isfinite(v):
+                    break
+            else:
+                try:
+                    body = self._header[1:] + self._payload.pack(*values)
+                except OverflowError:  # a binary32 overflow: the reference names the field
+                    return self.build(self._mapping(values))
+                return b"\xfa" + body + binascii.crc_hqx(body, 0).to_bytes(2, "big")
+        return self.build(self._mapping(values))
+
+    def _mapping(self, values: Sequence[Any]) -> dict[str, Any]:
+        """The `build` sample of flat `values` (too few or too many: `build` says so)."""
+        if len(values) != self._n_values:
+            raise BuildError(f"expected {self._n_values} values for {list(self.keys)}, got "
+                             f"{len(values)}")
+        out: dict[str, Any] = {}
+        i = 0
+        for key, count in zip(self.keys, self._counts, strict=True):
+            out[key] = values[i] if count == 1 else tuple(values[i:i + count])
+            i += count
+        return out

@@ -3,7 +3,7 @@
 import pytest
 
 from firmware_model.checks import ARMED, DISARMED, FAILSAFE
-from firmware_model.flight import FlightFirmware
+from firmware_model.flight import FirmwareInputError, FlightFirmware
 from firmware_model.settings import FirmwareSettings
 from protocols.logrecord import DEFAULT_LAYOUT, LogRecordFramer, parse_header
 from protocols.ppm import RX31D_FORMAT, encode_stream
@@ -147,6 +147,38 @@ def test_same_inputs_same_bytes():
         o = fw.run_until(500_000_000)
         outs.append((o.tx, o.pwm, [t.start_cycle for t in fw.ticks]))
     assert outs[0] == outs[1]
+
+
+def test_rx_block_equals_rx_events_and_tx_comes_in_both_forms():
+    def run(block):
+        fw = FlightFirmware(settings())
+        byte_ns = fw.usart.setting.byte_ns()
+        for k in range(100):  # one packet per 5 ms, each handed over as the wire delivers it
+            t0 = k * 5_000_000
+            times = [t0 + (i + 1) * byte_ns for i in range(len(PKT))]
+            if block:
+                fw.uart_rx_block(times, PKT)
+            else:
+                fw.uart_rx_bytes(list(zip(times, PKT, strict=True)))
+            o = fw.run_until(t0 + 5_000_000)
+            assert o.tx == list(zip(o.tx_times, o.tx_data, strict=True))
+            assert list(o.tx_times) == sorted(o.tx_times)
+        return o, fw.ticks, fw.interrupts.stats(), fw.usart.rx_bytes, fw.imu_rx.good
+
+    assert run(block=True) == run(block=False)
+    assert run(block=True)[4] >= 95  # of 100 packets: a few wait out the boot header
+
+
+def test_rx_block_refuses_mismatched_or_backward_times():
+    fw = FlightFirmware(settings())
+    with pytest.raises(FirmwareInputError, match="2 times for 1 bytes"):
+        fw.uart_rx_block([1000, 2000], b"\x00")
+    fw.uart_rx_block([5000, 6000], b"ab")
+    with pytest.raises(FirmwareInputError, match="must not decrease"):
+        fw.uart_rx_block([7000, 6500], b"cd")
+    fw.run_until(1_000_000)
+    with pytest.raises(FirmwareInputError, match="in the past"):
+        fw.uart_rx_block([500_000], b"e")
 
 
 def test_pin_edges_follow_the_compare_values():

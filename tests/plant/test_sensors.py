@@ -40,6 +40,20 @@ def test_deterministic_per_seed_and_seeds_differ(params):
     assert [s.accel_m_s2 for s in a] != [s.accel_m_s2 for s in c]
 
 
+def test_noise_is_the_generator_stream_in_sample_order(params):
+    # drawn in blocks, but sample k still gets normals 14k .. 14k + 13 of the stream (here
+    # across several blocks): the gyro noise of sample k is gn * normal 14k + 3..5
+    states = _states(params, 1000)
+    cfg = Vn100Config(rate_hz=200.0)
+    samples = _run(Vn100Model(cfg, np.random.default_rng(3)), states)
+    quiet = _run(Vn100Model(Vn100Config(rate_hz=200.0, **QUIET), np.random.default_rng(3)), states)
+    stream = np.random.default_rng(3).standard_normal(14 * len(samples)).reshape(-1, 14)
+    assert len(samples) == 201
+    for k, (s, q) in enumerate(zip(samples, quiet, strict=True)):
+        noise = np.subtract(s.angular_rate_rad_s, q.angular_rate_rad_s)
+        assert noise == pytest.approx(cfg.gyro_noise_rad_s * stream[k, 3:6], abs=1e-12)
+
+
 def test_zero_noise_equals_truth(params):
     x0 = [0, 0, -20, 1, 0, 0, 0.2, -0.1, 1.0, 0.3, -0.2, 0.1]
     states = _states(params, 50, x0)

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import math
+import re
 import sys
 
 import numpy as np
@@ -143,6 +144,30 @@ def test_fixed_encoder_refuses_what_build_binary_refuses(bad, where):
         build_binary(sample)
     with pytest.raises(BuildError):
         enc.build(sample)
+
+
+@SETTINGS
+@given(ypr=_vec3, rate=_vec3, accel=_vec3, bad=st.one_of(st.none(), _bad), where=st.integers(0, 8))
+def test_fixed_encoder_flat_values_equal_build_binary(ypr, rate, accel, bad, where):
+    values = [*ypr, *rate, *accel]
+    if bad is not None:
+        values[where] = bad
+    sample = {"yaw_pitch_roll": tuple(values[0:3]), "angular_rate": tuple(values[3:6]),
+              "accel": tuple(values[6:9])}
+    enc = FixedBinaryEncoder(list(sample))
+    try:
+        expected = build_binary(sample)
+    except BuildError as err:
+        with pytest.raises(BuildError, match=re.escape(str(err))):
+            enc.build_flat(tuple(values))
+    else:
+        assert enc.build_flat(tuple(values)) == expected
+
+
+def test_fixed_encoder_flat_refuses_a_wrong_count():
+    enc = FixedBinaryEncoder(["yaw_pitch_roll", "angular_rate", "accel"])
+    with pytest.raises(BuildError, match="expected 9 values"):
+        enc.build_flat((0.0,) * 8)
 
 
 def test_fixed_encoder_refuses_other_layouts_and_counts():

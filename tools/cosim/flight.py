@@ -314,10 +314,10 @@ class Flight:
             return plant.state
 
         sensor_update = self.sensor.update_stepped
-        uart_rx_bytes, ppm_edge, run_until = fw.uart_rx_bytes, fw.ppm_edge, fw.run_until
+        uart_rx_block, ppm_edge, run_until = fw.uart_rx_block, fw.ppm_edge, fw.run_until
         edges_all = fw.pwm_timers.edges_all
         esc_feed = [esc.feed_edges for esc in escs]
-        receive_many, ol_advance = openlog_dev.receive_many, openlog_dev.advance
+        receive_block, ol_advance = openlog_dev.receive_block, openlog_dev.advance
         clock = self.clock
         if clock is not None:
             w = clock.wrap
@@ -325,11 +325,11 @@ class Flight:
             sensor_update = w("plant", sensor_update)
             self.imu_link.encode = w("codecs", self.imu_link.encode)
             self.ppm_tx.encode_frame = w("codecs", self.ppm_tx.encode_frame)
-            uart_rx_bytes, ppm_edge = w("firmware", uart_rx_bytes), w("firmware", ppm_edge)
+            uart_rx_block, ppm_edge = w("firmware", uart_rx_block), w("firmware", ppm_edge)
             run_until, edges_all = w("firmware", run_until), w("firmware", edges_all)
             esc_feed = [w("firmware", fn) for fn in esc_feed]
-            receive_many, ol_advance = w("openlog", receive_many), w("openlog", ol_advance)
-        bytes_for = self.imu_link.bytes_for
+            receive_block, ol_advance = w("openlog", receive_block), w("openlog", ol_advance)
+        packet_for = self.imu_link.packet_for
         ppm_edges_until = self.ppm_tx.edges_until
         widths = self._widths
         mean = [0.0, 0.0, 0.0, 0.0]
@@ -354,13 +354,14 @@ class Flight:
                 if plant.motor_health[f.motor - 1] != health:
                     plant.set_motor_health(f.motor - 1, health)
             for sample in sensor_update(t, dt, plant_state):
-                uart_rx_bytes(bytes_for(sample, fw.time_ns))
+                times, data = packet_for(sample, fw.time_ns)
+                uart_rx_block(times, data)
             for t_edge, level in ppm_edges_until(t_end, widths):
                 now_ns = fw.time_ns
                 ppm_edge(t_edge if t_edge > now_ns else now_ns, level)
             out = run_until(t_end)
-            if out.tx:
-                receive_many(out.tx)
+            if out.tx_times:
+                receive_block(out.tx_times, out.tx_data)
             ol_advance(t_end)
             pins = edges_all(-((-t * num) // den), -((-t_end * num) // den))
             for ch in range(4):

@@ -79,9 +79,8 @@ class ImuLink:
 
     def encode_fast(self, sample: Vn100Sample) -> bytes:
         """The binary packet of `sample` through the precompiled encoder."""
-        return self._encoder.build({"yaw_pitch_roll": sample.yaw_pitch_roll_deg,
-                                    "angular_rate": sample.angular_rate_rad_s,
-                                    "accel": sample.accel_m_s2})
+        return self._encoder.build_flat(sample.yaw_pitch_roll_deg + sample.angular_rate_rad_s
+                                        + sample.accel_m_s2)
 
     def encode_reference(self, sample: Vn100Sample) -> bytes:
         """The packet (binary or ASCII) of `sample` through `protocols.vn100`'s builders."""
@@ -93,6 +92,43 @@ class ImuLink:
                                                *values["angular_rate"]])
         return vn100.build_binary({k: values[k] for k in _BINARY_KEYS})
 
+    def packet_for(self, sample: Vn100Sample, floor_ns: int) -> tuple[list[int], bytes]:
+        """`bytes_for` as two parallel sequences (stop-bit times, bytes): the wire's bulk form
+        for `FlightFirmware.uart_rx_block`, with no tuple per byte when no fault or misread
+        touches the packet."""
+        if not self.fast or self._misread is not None or self._fault_active(sample.time_ns):
+            events = self.bytes_for(sample, floor_ns)
+            return [t for t, _ in events], bytes([b for _, b in events])
+        frame = self.encode(sample)
+        c = self.counters
+        c.packets += 1
+        start = sample.time_ns if sample.time_ns > self._busy_until else self._busy_until
+        n = len(frame)
+        offsets = self._offsets(n)
+        c.bytes_sent += n
+        self._busy_until = start + offsets[n - 1]
+        times = [start + offsets[i] for i in range(n)]
+        if times[0] < floor_ns:  # the plant step is coarser than the wire: clamp, counted
+            for i in range(n):
+                if times[i] >= floor_ns:
+                    break
+                times[i] = floor_ns
+                c.late_bytes += 1
+        return times, frame
+
+    def _fault_active(self, time_ns: int) -> bool:
+        if not self._corruption and not self._loss:
+            return False
+        t_s = time_ns * 1e-9
+        return (any(f.active(t_s) for f in self._corruption)
+                or any(f.active(t_s) for f in self._loss))
+
+    def _offsets(self, n: int) -> list[int]:
+        """Stop-bit ends of bytes 0..n-1 of a back-to-back packet, from its first start bit."""
+        if n <= len(self._byte_ns):
+            return self._byte_ns
+        return [((i + 1) * BITS_PER_BYTE * NS_PER_S) // self.sender.num for i in range(n)]
+
     def bytes_for(self, sample: Vn100Sample, floor_ns: int) -> list[tuple[int, int]]:
         """(stop-bit time, byte) events for one sample, none before `floor_ns`."""
         frame = self.encode(sample)
@@ -103,8 +139,7 @@ class ImuLink:
         t_s = sample.time_ns * 1e-9
         corrupt = [f.rate for f in self._corruption if f.active(t_s)]
         lose = [f.rate for f in self._loss if f.active(t_s)]
-        offsets = self._byte_ns if len(frame) <= len(self._byte_ns) else [
-            ((i + 1) * BITS_PER_BYTE * NS_PER_S) // self.sender.num for i in range(len(frame))]
+        offsets = self._offsets(len(frame))
         n = len(frame)
         if self.fast and not corrupt and not lose and self._misread is None:
             # nothing draws from the generator or changes a byte: one pass, late bytes aside

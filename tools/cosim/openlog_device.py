@@ -115,17 +115,16 @@ class OpenLogStats:
     config_corrections: int = 0
 
 
-_time = itemgetter(0)  # of a (t_ns, byte) event
-_byte = itemgetter(1)
+_byte = itemgetter(1)  # of a (t_ns, byte) event
 
 
-def _run_cuts(events: list[tuple[int, int]], min_gap: int) -> list[int] | None:
-    """The indices j whose gap from event j-1 is below `min_gap` or past the idle sync: a run
-    of one-byte reads cannot go on into them. None when the events are not in time order."""
+def _run_cuts(times: list[int], min_gap: int) -> list[int] | None:
+    """The indices j whose gap from byte j-1 is below `min_gap` or past the idle sync: a run
+    of one-byte reads cannot go on into them. None when the times are not in order."""
     cuts = []
-    prev = events[0][0]
-    for j in range(1, len(events)):
-        t = events[j][0]
+    prev = times[0]
+    for j in range(1, len(times)):
+        t = times[j]
         gap = t - prev
         if gap < 0:
             return None
@@ -299,45 +298,47 @@ class OpenLogDevice:
         Bytes before OpenLog's UART matches the sender, and events out of time order, go
         through `receive` one by one.
         """
-        n = len(events)
+        if events:
+            self.receive_block([t for t, _ in events], bytes(map(_byte, events)))
+
+    def receive_block(self, times: list[int], data: bytes) -> None:
+        """`receive_many` with the events as two parallel sequences: each byte of `data` and
+        the ns at which its stop bit reaches OpenLog (the TX wire's bulk form, no tuple per
+        byte; FirmwareOutputs.tx_times / tx_data)."""
+        n = len(times)
+        if len(data) != n:
+            raise ValueError(f"receive_block: {n} times for {len(data)} bytes")
         if n == 0:
             return
         ok_from = self._baud_ok_from if self._powered else None
         if ok_from is None:  # off, or never at the sender's baud: every byte is dropped
-            self._receive_each(events, 0, n)
+            self._receive_each(times, data, 0, n)
             return
         chunk_ns = self.timing.chunk_ns
         min_gap = chunk_ns if chunk_ns > 0 else 0  # a smaller gap ends a run of one-byte reads
         # One pass for the bytes and the gaps: are they all in min_gap..500 ms (no cuts)?
-        t = events[0][0]
-        regular = events[-1][0] - t <= IDLE_SYNC_NS
-        buf = bytearray(n)
+        t = times[0]
+        regular = times[-1] - t <= IDLE_SYNC_NS
         if regular:
             prev = t - min_gap
-            j = 0
-            for t, byte in events:
+            for t in times:
                 if t - prev < min_gap:
                     regular = False
                     break
-                buf[j] = byte
-                j += 1
                 prev = t
         cuts: list[int] = []  # the indices that cannot extend the run of the byte before
-        if regular:
-            data = bytes(buf)
-        else:
-            found = _run_cuts(events, min_gap)
+        if not regular:
+            found = _run_cuts(times, min_gap)
             if found is None:  # not in time order: the bulk steps do not apply
-                self._receive_each(events, 0, n)
+                self._receive_each(times, data, 0, n)
                 return
             cuts = found
-            data = bytes(map(_byte, events))
         i = 0
-        if events[0][0] < ok_from:  # OpenLog's UART not yet at the sender's baud
-            i = bisect_left(events, ok_from, key=_time)
-            self._receive_each(events, 0, i)
+        if times[0] < ok_from:  # OpenLog's UART not yet at the sender's baud
+            i = bisect_left(times, ok_from)
+            self._receive_each(times, data, 0, i)
         st = self.stats
-        ring, times = self._ring, self._ring_times
+        ring, ring_times = self._ring, self._ring_times
         detector = self._escape
         esc = detector.escape_char
         escaping = detector.count != 0
@@ -347,7 +348,7 @@ class OpenLogDevice:
         cut_at = 0
         next_cut = cuts[0] if cuts else n
         while i < n:
-            t = events[i][0]
+            t = times[i]
             busy = self._busy_until
             if busy <= t and (ring or self._logging
                               and t - max(self._last_rx, busy) > IDLE_SYNC_NS):
@@ -355,18 +356,18 @@ class OpenLogDevice:
                 busy = self._busy_until
             if busy > t:
                 # The loop is busy: every byte before it is free goes into the ring or is lost.
-                k = bisect_left(events, busy, i + 1, n, key=_time)
+                k = bisect_left(times, busy, i + 1, n)
                 count = k - i
                 room = RX_RING_BYTES - 1 - len(ring)  # a ring of N holds N-1 bytes
                 take = count if count < room else room
                 if take > 0:
                     ring.extend(data[i:i + take])
-                    times.extend(map(_time, events[i:i + take]))
+                    ring_times.extend(times[i:i + take])
                 st.received += count
                 st.dropped_ring_full += count - take
                 if len(ring) > st.max_ring_fill:
                     st.max_ring_fill = len(ring)
-                self._last_rx = events[k - 1][0]
+                self._last_rx = times[k - 1]
                 i = k
                 continue
             # The ring is empty (advance left no read due) and the loop idle at t.
@@ -391,22 +392,22 @@ class OpenLogDevice:
                 block_end = i + SD_BLOCK_BYTES - self._cache_fill  # the byte before fills a block
                 if block_end < end:
                     end = block_end
-                t = events[end - 1][0]
+                t = times[end - 1]
                 self._busy_until = self._append(name, data[i:end], t + chunk_ns)
                 if escaping and detector.received:
                     detector.reset()  # each of these one-byte chunks is not the escape char
             else:
-                t = events[end - 1][0]
+                t = times[end - 1]
                 self._busy_until = t + chunk_ns
                 st.dropped_not_logging += end - i
             st.received += end - i
             self._last_rx = t
             i = end
 
-    def _receive_each(self, events: list[tuple[int, int]], start: int, stop: int) -> None:
-        """`receive` for events[start:stop], one by one."""
-        for t_ns, byte in events[start:stop]:
-            self.receive(t_ns, byte)
+    def _receive_each(self, times: list[int], data: bytes, start: int, stop: int) -> None:
+        """`receive` for the bytes start..stop-1, one by one."""
+        for i in range(start, stop):
+            self.receive(times[i], data[i])
 
     def advance(self, t_ns: int) -> None:
         """Run OpenLog's recording loop up to `t_ns`."""
