@@ -300,6 +300,107 @@ class Attiny13aEsc:
             self._pin_change(level, cycle)
         self.advance(until_ns)
 
+    def feed_pin(self, level0: int, times: list[int], until_ns: int) -> None:
+        """`feed_edges` for a window as the wire carries it (`PwmOutputs.edge_times_all`): the
+        pin is at `level0` from times[0] and changes level at each later time (ns, in order),
+        then `advance(until_ns)`. Same state, events and cycle charges as
+        `feed_edges([(times[0], level0), (times[1], 1 - level0), ...], until_ns)`.
+
+        The co-simulation's hot path (about five edges per channel per plant step): the state
+        stays in locals and is stored once, and an overflow stretch that holds at most the one
+        buffered OCR0A write of the last falling edge and no timeout is settled in one step.
+        Anything else (a timeout or full-on inside the window, a second buffered write, times
+        out of order) stores the state and hands the rest of the window to `feed_edges`."""
+        if level0 != 0 and level0 != 1:
+            raise EscInputError(f"edge level must be 0 or 1, got {level0!r}")
+        n_times = len(times)
+        pin = self._pin
+        i = 0 if level0 != pin else 1
+        pending = self._pending
+        if not self._arithmetic or len(pending) > 1:
+            self.feed_edges([(times[j], level0 ^ (j & 1)) for j in range(i, n_times)], until_ns)
+            return
+        # the buffered write, if any (overflow it takes effect at; -1: none)
+        pend_ovf, pend_value = pending[0] if pending else (-1, 0)
+        pend_dirty = False
+        num, den = self._num, self._den
+        t_last = self._t_ns
+        done = self._ovf_done
+        idle = self._idle
+        t_rise, period, high, rises = self._t_rise, self._period, self._high, self._rises
+        write_delay = self._isr_cycles + self._update_cycles
+        n_pcint = n_ovf = n_update = 0
+        rest = -1  # index of the first edge left to feed_edges; -1 when the window is done
+        while True:
+            # the edges, then until_ns (the clock only)
+            t_ns = times[i] if i < n_times else until_ns
+            if t_ns < t_last:
+                rest = i  # time went backwards: feed_edges raises, the state stored up to here
+                break
+            # t_ns * num // den, split at whole multiples of den: compiled, a product with a
+            # factor of 2**30 or more (t_ns past 1.07 s) leaves machine ints for a bignum call
+            q = t_ns // den
+            cycle = q * num + (t_ns - q * den) * num // den
+            last = cycle // CYCLES_PER_OVF
+            if last > done:
+                # overflows since the last edge; the pin was constant through them
+                n = last - done
+                target = FULL_ON_OVF if pin else TIMEOUT_OVF
+                if idle < target <= idle + n:
+                    rest = i
+                    break
+                if pend_ovf != -1 and pend_ovf <= last:
+                    if pend_value != self.ocr0a:
+                        self.ocr0a = pend_value
+                        # `_ns`, as a ceiling division of non-negative numbers (compiled, a
+                        # negative product leaves machine ints)
+                        self.duty_events.append(
+                            ((pend_ovf * CYCLES_PER_OVF * den + num - 1) // num, pend_value))
+                    pend_ovf = -1
+                    pend_dirty = True
+                n_ovf += n
+                done = last
+                idle = idle + n if idle + n < 255 else 255
+            t_last = t_ns
+            if i == n_times:
+                break
+            if pin and pend_ovf != -1 and rises >= 2 and period != 0:
+                # this falling edge buffers a second write: `feed_edges` from here on
+                rest = i
+                break
+            # the PCINT0 ISR and the main loop's update (`_pin_change`)
+            pin ^= 1
+            now = ((cycle + _SAMPLE_DELAY_CYCLES) // TIMER0_PRESCALER) & 0xFFFF
+            n_pcint += 1
+            idle = 0
+            if pin:
+                period = (now - t_rise) & 0xFFFF
+                t_rise = now
+                if rises < 2:
+                    rises += 1
+            else:
+                high = (now - t_rise) & 0xFFFF
+                if rises >= 2 and period != 0:
+                    n_update += 1
+                    d = (high * 256 + period // 2) // period
+                    pend_value = 0 if d == 0 else 255 if d >= 256 else d - 1
+                    pend_ovf = (cycle + write_delay) // CYCLES_PER_OVF + 1
+                    pend_dirty = True
+            i += 1
+        self._pin = pin
+        self._t_ns = t_last
+        self._ovf_done = done
+        self._idle = idle
+        self._t_rise, self._period, self._high, self._rises = t_rise, period, high, rises
+        self._n_pcint += n_pcint
+        self._n_ovf += n_ovf
+        self._n_update += n_update
+        if pend_dirty:
+            self._pending = [(pend_ovf, pend_value)] if pend_ovf != -1 else []
+        if rest >= 0:
+            self.feed_edges([(times[j], level0 ^ (j & 1)) for j in range(rest, n_times)],
+                            until_ns)
+
     def take_duty_events(self) -> list[tuple[int, int]]:
         """Drain the (t_ns, ocr0a) changes recorded so far."""
         events, self.duty_events = self.duty_events, []

@@ -24,6 +24,7 @@ from __future__ import annotations
 
 from bisect import bisect_right
 from dataclasses import dataclass
+from math import gcd
 from typing import Final
 
 from firmware_model.errors import FirmwareConfigError
@@ -141,6 +142,8 @@ class PwmOutputs:
         self.f_cpu_hz = f_cpu_hz
         self.prescaler = prescaler
         self.period_cycles = 256 * prescaler
+        g = gcd(f_cpu_hz, 1_000_000_000)  # ns = cycles * den // num, in small integers
+        self._ns_num, self._ns_den = f_cpu_hz // g, 1_000_000_000 // g
         self.reset()
 
     def reset(self) -> None:
@@ -246,6 +249,52 @@ class PwmOutputs:
                         level = 0
             result.append(out)
         return result
+
+    def edge_times_all(self, t0_cycle: int, t1_cycle: int) -> tuple[list[int], list[list[int]]]:
+        """`edges_all(t0, t1)` as the wire carries it, in ns: (levels, times), per channel the
+        level at t0 and the entries' times (ns, floor of the cycle): the first is t0's, each
+        later one a change of level. The pin alternates, so a level per entry says nothing new;
+        plain ints spare the co-simulation a tuple per edge and a cycles-to-ns pass."""
+        period = self.period_cycles
+        pre = self.prescaler
+        num, den = self._ns_num, self._ns_den
+        k0 = t0_cycle // period
+        bottom0 = k0 * period
+        k_end = -(-t1_cycle // period)  # periods k with k * period < t1
+        t0_ns = t0_cycle * den // num
+        levels: list[int] = []
+        times: list[list[int]] = []
+        for ch in range(4):
+            hist = self.history[ch]
+            effs = self._eff[ch]
+            n = len(effs)
+            # bisect_right(effs, bottom0), from the end: in the co-simulation only the write
+            # the next BOTTOM takes can be later than bottom0 (no call into the bisect module)
+            i = n
+            while i and effs[i - 1] > bottom0:
+                i -= 1
+                if n - i == 4:  # a window further back
+                    i = bisect_right(effs, bottom0)
+                    break
+            ocr = hist[i - 1][1] if i else 0
+            level = 1 if ocr == 255 or t0_cycle < bottom0 + (ocr + 1) * pre else 0
+            levels.append(level)
+            out = [t0_ns]
+            for k in range(k0, k_end):
+                bottom = k * period
+                while i < n and effs[i] <= bottom:
+                    i += 1
+                ocr = hist[i - 1][1] if i else 0
+                if bottom > t0_cycle and level == 0:
+                    out.append(bottom * den // num)
+                    level = 1
+                if ocr < 255:
+                    fall = bottom + (ocr + 1) * pre
+                    if t0_cycle < fall < t1_cycle and level == 1:
+                        out.append(fall * den // num)
+                        level = 0
+            times.append(out)
+        return levels, times
 
     def prune(self, before_cycle: int) -> None:
         """Forget history no longer needed for edges at or after `before_cycle`."""

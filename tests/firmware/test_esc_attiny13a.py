@@ -6,6 +6,7 @@ from hypothesis import strategies as st
 
 from firmware_model.cycles import default_costs
 from firmware_model.esc_attiny13a import ISR_BUDGET_CYCLES, SRAM_BYTES, Attiny13aEsc, EscInputError
+from firmware_model.timers import PwmOutputs
 
 PERIOD_NS = 2_048_000  # 8 MHz / (64 * 256)
 COSTS = default_costs()
@@ -95,3 +96,106 @@ def test_bad_input():
         esc.feed_edge(5_000, 1)
     with pytest.raises(EscInputError):
         esc.feed_edge(20_000, 2)
+
+
+_STATE = ("ocr0a", "_pending", "_pin", "_t_ns", "_ovf_done", "_idle", "_rises", "_period", "_high",
+          "_t_rise")
+
+# gaps between level changes: PWM-like (one to a few ms), short (two falling edges inside one
+# 213 us ESC PWM cycle: a second buffered write) and long (full-on and command-loss timeouts)
+_GAP_NS = st.one_of(st.integers(0, 300_000), st.integers(0, 2_500_000),
+                    st.integers(2_000_000, 9_000_000))
+
+
+@settings(max_examples=150, deadline=None)
+@given(windows=st.lists(st.tuples(st.integers(0, 1), st.lists(_GAP_NS, max_size=8), _GAP_NS),
+                        min_size=1, max_size=40),
+       arithmetic=st.booleans(), f_cpu=st.sampled_from([9_600_000, 9_400_000, 9_800_000]))
+def test_feed_pin_equals_feed_edges_and_feed_edge(windows, arithmetic, f_cpu):
+    # each window as the wire form (level at its start, then the times of the changes), as
+    # (t_ns, level) entries to feed_edges, and edge by edge to feed_edge plus advance
+    pin, batch, single = (Attiny13aEsc(f_cpu_hz=f_cpu, arithmetic_overflows=arithmetic)
+                          for _ in range(3))
+    t = 0
+    for level0, gaps, tail in windows:
+        times = [t]
+        for gap in gaps:
+            times.append(times[-1] + gap)
+        t = times[-1] + tail
+        edges = [(t_e, level0 ^ (j & 1)) for j, t_e in enumerate(times)]
+        pin.feed_pin(level0, times, t)
+        batch.feed_edges(edges, t)
+        for t_e, level in edges:
+            single.feed_edge(t_e, level)
+        single.advance(t)
+        assert pin.duty_events == batch.duty_events == single.duty_events
+        for key in _STATE:
+            assert getattr(pin, key) == getattr(batch, key) == getattr(single, key), key
+    assert pin.meter.by_task == batch.meter.by_task == single.meter.by_task
+
+
+_OCRS = (0, 1, 2, 60, 128, 253, 254, 255)  # the ends: 1-count spikes, 8 us gaps, constant high
+
+
+@settings(max_examples=60, deadline=None)
+@given(writes=st.lists(st.tuples(st.integers(0, 3), st.sampled_from(_OCRS),
+                                 st.integers(1, 200_000)), max_size=80),
+       step_ns=st.sampled_from([5_000_000, 2_500_000, 1_000_000, 7_000_000]))
+def test_pwm_pins_to_escs_wire_form_equals_edges(writes, step_ns):
+    # the co-simulation's chain both ways, step by step: PwmOutputs.edges converted to ns and
+    # fed edge by edge to a stepwise ESC (the reference loop's path, as FlightFirmware.pin_edges
+    # converts), and edge_times_all into feed_pin (the fast loop's)
+    f_cpu = 8_000_000
+    pwm = PwmOutputs(f_cpu, 64)
+    ref = [Attiny13aEsc(arithmetic_overflows=False) for _ in range(4)]
+    fast = [Attiny13aEsc() for _ in range(4)]
+    levels_seen = [0, 0, 0, 0]
+    timed = []  # (cycle, channel, ocr), in time order
+    cycle = 0
+    for ch, ocr, gap in writes:
+        cycle += gap
+        timed.append((cycle, ch, ocr))
+    end_ns = cycle * 125 + 30_000_000  # and then a constant command for a while
+    w = 0
+    t = 0
+    while t < end_ns:
+        t_end = t + step_ns
+        c0, c1 = -(-t // 125), -(-t_end // 125)
+        while w < len(timed) and timed[w][0] < c1:  # the firmware runs before the pins are read
+            pwm.write(timed[w][1], timed[w][2], timed[w][0])
+            w += 1
+        levels, times = pwm.edge_times_all(c0, c1)
+        for ch in range(4):
+            for c_e, level in pwm.edges(ch, c0, c1):
+                if level != levels_seen[ch]:
+                    levels_seen[ch] = level
+                    ref[ch].feed_edge(c_e * 125, level)
+            ref[ch].advance(t_end)
+            fast[ch].feed_pin(levels[ch], times[ch], t_end)
+            assert fast[ch].take_duty_events() == ref[ch].take_duty_events()
+        t = t_end
+    for a, b in zip(fast, ref, strict=True):
+        assert a.meter.by_task == b.meter.by_task
+        for key in _STATE:
+            assert getattr(a, key) == getattr(b, key), key
+
+
+def test_feed_pin_bad_input():
+    esc = Attiny13aEsc()
+    esc.advance(10_000)
+    with pytest.raises(EscInputError):
+        esc.feed_pin(0, [5_000, 6_000], 20_000)
+    with pytest.raises(EscInputError):
+        esc.feed_pin(2, [20_000], 30_000)
+    with pytest.raises(EscInputError):
+        esc.feed_pin(0, [20_000], 5_000)  # advancing backwards
+    # times out of order mid-window: the edges before them count, as in feed_edges
+    pin, batch = Attiny13aEsc(), Attiny13aEsc()
+    times = [0, 1_000_000, 2_048_000, 3_000_000, 4_096_000, 5_000_000, 4_900_000]
+    with pytest.raises(EscInputError):
+        pin.feed_pin(1, times, 6_000_000)
+    with pytest.raises(EscInputError):
+        batch.feed_edges([(t, 1 - j % 2) for j, t in enumerate(times)], 6_000_000)
+    assert pin.duty_events == batch.duty_events
+    for key in _STATE:
+        assert getattr(pin, key) == getattr(batch, key), key

@@ -44,3 +44,25 @@ def test_edges_match_protocols_pwm(ocr, periods):
     # protocols.pwm ends a train with the last falling edge; ours stops at the window end
     assert mine == ref[: len(mine)]
     assert len(mine) in (len(ref), 1)
+
+
+@settings(max_examples=80, deadline=None)
+@given(f_cpu=st.sampled_from([8_000_000, 16_000_000, 9_600_000, 7_372_800]),
+       writes=st.lists(st.tuples(st.integers(0, 3), st.sampled_from([0, 1, 17, 128, 254, 255]),
+                                 st.integers(1, 40_000)), max_size=60),
+       windows=st.lists(st.tuples(st.integers(0, 3_000_000), st.integers(0, 60_000)),
+                        min_size=1, max_size=20))
+def test_edge_times_all_is_edges_in_ns(f_cpu, writes, windows):
+    # the wire form (level at t0, times in ns) says what `edges` says, window by window
+    p = PwmOutputs(f_cpu, 64)
+    cycle = 0
+    for ch, ocr, gap in writes:
+        cycle += gap
+        p.write(ch, ocr, cycle)
+    for t0, span in [(0, 40_000), (40_000, 16_384), *windows]:
+        levels, times = p.edge_times_all(t0, t0 + span)
+        for ch in range(4):
+            ref = p.edges(ch, t0, t0 + span)
+            assert levels[ch] == ref[0][1]
+            assert times[ch] == [c * 1_000_000_000 // f_cpu for c, _ in ref]
+            assert [lvl for _, lvl in ref] == [levels[ch] ^ (j & 1) for j in range(len(ref))]

@@ -315,8 +315,12 @@ class Flight:
 
         sensor_update = self.sensor.update_stepped
         uart_rx_block, ppm_edge, run_until = fw.uart_rx_block, fw.ppm_edge, fw.run_until
-        edges_all = fw.pwm_timers.edges_all
-        esc_feed = [esc.feed_edges for esc in escs]
+        pwm = fw.pwm_timers
+        # Unwrapped, the PWM and ESC calls are made on the objects (native calls when
+        # compiled, no bound-method dispatch); the clock needs them as wrapped callables.
+        pin_times: Callable[[int, int], tuple[list[int], list[list[int]]]] | None = None
+        esc_feed: list[Callable[[int, list[int], int], None]] | None = None
+        pin_cycle = 0  # first cycle of the step's PWM window
         receive_block, ol_advance = openlog_dev.receive_block, openlog_dev.advance
         clock = self.clock
         if clock is not None:
@@ -326,8 +330,9 @@ class Flight:
             self.imu_link.encode = w("codecs", self.imu_link.encode)
             self.ppm_tx.encode_frame = w("codecs", self.ppm_tx.encode_frame)
             uart_rx_block, ppm_edge = w("firmware", uart_rx_block), w("firmware", ppm_edge)
-            run_until, edges_all = w("firmware", run_until), w("firmware", edges_all)
-            esc_feed = [w("firmware", fn) for fn in esc_feed]
+            run_until = w("firmware", run_until)
+            pin_times = w("firmware", pwm.edge_times_all)
+            esc_feed = [w("firmware", esc.feed_pin) for esc in escs]
             receive_block, ol_advance = w("openlog", receive_block), w("openlog", ol_advance)
         packet_for = self.imu_link.packet_for
         ppm_edges_until = self.ppm_tx.edges_until
@@ -363,11 +368,20 @@ class Flight:
             if out.tx_times:
                 receive_block(out.tx_times, out.tx_data)
             ol_advance(t_end)
-            pins = edges_all(-((-t * num) // den), -((-t_end * num) // den))
+            # first cycle at or after t_end, split at whole multiples of den (compiled, a
+            # product with a negative or a 2**30-sized factor leaves machine ints); the
+            # window's first cycle is the last window's end
+            q = t_end // den
+            c1 = q * num + ((t_end - q * den) * num + den - 1) // den
+            levels, times = (pwm.edge_times_all(pin_cycle, c1) if pin_times is None
+                             else pin_times(pin_cycle, c1))
+            pin_cycle = c1
             for ch in range(4):
-                # feed_edges skips entries that repeat the pin's level (the window's first)
-                esc_feed[ch]([(c_e * den // num, level) for c_e, level in pins[ch]], t_end)
                 esc = escs[ch]
+                if esc_feed is None:
+                    esc.feed_pin(levels[ch], times[ch], t_end)
+                else:
+                    esc_feed[ch](levels[ch], times[ch], t_end)
                 if esc.duty_events:
                     events = esc.take_duty_events()
                     self._esc_events += len(events)
