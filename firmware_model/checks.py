@@ -24,7 +24,8 @@ from typing import Final
 from firmware_model.cycles import CostTable
 from firmware_model.settings import FirmwareSettings
 
-__all__ = ["DISARMED", "ARMED", "FAILSAFE", "FlightChecks", "FLAG_BITS"]
+__all__ = ["DISARMED", "ARMED", "FAILSAFE", "FlightChecks", "FLAG_BITS", "FLAG_ARMED",
+           "FLAG_FAILSAFE", "FLAG_PPM_LOST", "FLAG_IMU_LOST", "FLAG_LOG_DROPPED", "FLAG_LATE"]
 
 DISARMED: Final = 0
 ARMED: Final = 1
@@ -40,6 +41,15 @@ FLAG_BITS: Final[dict[str, int]] = {
     "log_dropped": 4,  # at least one log record was dropped since the previous logged one
     "late": 5,  # this tick started late (the previous one overran)
 }
+
+# The same bits as masks, for the per-tick code (a module Final compiles to a C constant; a
+# FLAG_BITS lookup is a dict probe by string). test_checks holds them equal to FLAG_BITS.
+FLAG_ARMED: Final = 1 << 0
+FLAG_FAILSAFE: Final = 1 << 1
+FLAG_PPM_LOST: Final = 1 << 2
+FLAG_IMU_LOST: Final = 1 << 3
+FLAG_LOG_DROPPED: Final = 1 << 4
+FLAG_LATE: Final = 1 << 5
 
 _U32: Final = 0xFFFFFFFF
 
@@ -138,11 +148,11 @@ class FlightChecks:
         """The state bits of the log `flags` byte (armed, failsafe, ppm_lost, imu_lost)."""
         f = 0
         if self.state != DISARMED:
-            f |= 1 << FLAG_BITS["armed"]
+            f |= FLAG_ARMED
         if self.state == FAILSAFE:
-            f |= 1 << FLAG_BITS["failsafe"]
+            f |= FLAG_FAILSAFE
         if ppm_lost:
-            f |= 1 << FLAG_BITS["ppm_lost"]
+            f |= FLAG_PPM_LOST
         if self.imu_lost:
-            f |= 1 << FLAG_BITS["imu_lost"]
+            f |= FLAG_IMU_LOST
         return f

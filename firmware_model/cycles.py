@@ -209,6 +209,21 @@ class CycleMeter:
         self._total += cycles
         self._by_task[self.task] = self._by_task.get(self.task, 0) + cycles
 
+    def charge_each(self, tasks: tuple[str, ...], cycles: list[int]) -> None:
+        """Charge cycles[i] to tasks[i], in order: what `task = tasks[i]; charge_cycles(...)`
+        does for each, `task` left at the last one. One call for a loop tick's six tasks."""
+        if len(tasks) != len(cycles):
+            raise CostTableError(f"{len(tasks)} tasks for {len(cycles)} cycle charges")
+        by_task = self._by_task
+        for k in range(len(tasks)):
+            task = tasks[k]
+            c = cycles[k]
+            self.task = task
+            if c < 0:
+                raise CostTableError(f"negative cycle charge {c}")
+            self._total += c
+            by_task[task] = by_task.get(task, 0) + c
+
     @property
     def total(self) -> int:
         """Cycles charged since construction or the last reset, all tasks."""

@@ -42,7 +42,7 @@ from collections.abc import Callable, Iterable
 from math import gcd
 from typing import Final
 
-from firmware_model.checks import FLAG_BITS, FlightChecks
+from firmware_model.checks import FAILSAFE, FLAG_LATE, FLAG_LOG_DROPPED, FlightChecks
 from firmware_model.cycles import CostTable, CycleMeter, default_costs
 from firmware_model.errors import FirmwareModelError
 from firmware_model.interrupts import VECTORS, InterruptController
@@ -195,6 +195,17 @@ class FlightFirmware:
             for axis in ("roll", "pitch", "yaw")
         }
         self._chan_index = {name: i for i, name in enumerate(s.channel_map)}
+        # What the tick reads on every loop, read once here as native ints: the settings are a
+        # plain (non-compiled) dataclass and each attribute read of it is a generic lookup.
+        self._thr_ch = self._chan_index["thr"]
+        self._ail_ch = self._chan_index["ail"]
+        self._ele_ch = self._chan_index["ele"]
+        self._rud_ch = self._chan_index["rud"]
+        self._timer1_prescaler = s.timer1_prescaler
+        self._cycles_per_ms = s.f_cpu_hz // 1000
+        self._failsafe_throttle_us = s.failsafe_throttle_us
+        self._arm_throttle_low_us = s.arm_throttle_low_us
+        self._log_always = s.log_when == "always"
 
         # cached kernel totals (cycles), from the cost table
         self._rx_isr = c("uart_rx_isr")
@@ -210,6 +221,12 @@ class FlightFirmware:
         self._watchdog_cycles = s.imu_watchdog_periods * self.period_cycles
         self._log_start_cycle = s.log_start_delay_ms * (s.f_cpu_hz // 1000)
         self._log_tail_ticks = s.ms_to_timer1_ticks(s.log_tail_ms)
+        self._log_check_cycles = self.logger.check_cycles
+        self._log_record_cycles = self.logger.check_cycles + c("div_u32")  # + the t_ms divide
+        # the tick's script callbacks, bound once (not a new bound method per tick)
+        self._write_pwm_cb: Callable[[], None] = self._write_pwm
+        self._commit_log_cb: Callable[[], None] = self._commit_log
+        self._end_tick_cb: Callable[[], None] = self._end_tick
         self.reset()
 
     # ------------------------------------------------------------------------------ state
@@ -232,6 +249,11 @@ class FlightFirmware:
                           None)
             for axis in ("roll", "pitch", "yaw")
         }
+        # the same three objects, for the tick (no dict lookup by axis name per loop)
+        self._pid_roll = self.pids["roll"]
+        self._pid_pitch = self.pids["pitch"]
+        self._pid_yaw = self.pids["yaw"]
+        self._pid_cycles = sum(p.step_cycles for p in self.pids.values())
         self.mapper = StickMapper(self.mapper_config)
         self.now = 0  # CPU cycle the model has reached
         self._input_floor = 0  # inputs before this cycle are in the simulated past
@@ -262,7 +284,20 @@ class FlightFirmware:
         self.imu: ImuSample | None = None
         self.ticks: list[TickRecord] = []
         self._ticks_done = 0
-        self._cur: list | None = None
+        # the tick in progress, from _start_tick to _end_tick (fields of its TickRecord)
+        self._in_tick = False
+        self._cur_start = 0
+        self._cur_late = 0
+        self._cur_imu = 0
+        self._cur_ppm = 0
+        self._cur_checks = 0
+        self._cur_control = 0
+        self._cur_pwm = 0
+        self._cur_log = 0
+        self._cur_isr_at_start = 0
+        self._cur_new_imu = False
+        self._cur_compare = (0, 0, 0, 0)
+        self._cur_record: bytes | None = None
         self._armed_prev = False
         self._disarmed_at: int | None = None
         self._armed_prev_log = False
@@ -769,10 +804,9 @@ class FlightFirmware:
     def _start_tick(self, late: int, sample: ImuSample | None, timer: bool) -> None:
         """Run the six tasks' logic for a tick starting now (`late` cycles after its trigger)
         and queue their work segments."""
-        s = self.settings
         start = self.now
         self._last_tick_start = start
-        now_ticks = (start // s.timer1_prescaler) & _U32
+        now_ticks = (start // self._timer1_prescaler) & _U32
         isr_at_start = self.interrupts.isr_cycles
 
         # (1) IMU
@@ -785,126 +819,159 @@ class FlightFirmware:
             imu_cycles = self._pending_imu_cycles
         self._pending_imu_cycles = 0
         imu_cycles += self._loop_cycles
+        checks = self.checks
         if sample is not None:
             self.imu = sample
-            self.checks.imu_packet(now_ticks)
+            checks.imu_packet(now_ticks)
         # (2) PPM
-        ppm_cycles = self.ppm.poll(now_ticks)
-        ch = self.ppm.channels_us
-        idx = self._chan_index
-        thr, ail, ele, rud = ch[idx["thr"]], ch[idx["ail"]], ch[idx["ele"]], ch[idx["rud"]]
+        ppm = self.ppm
+        ppm_cycles = ppm.poll(now_ticks)
+        ch = ppm.channels_us
+        thr = ch[self._thr_ch]
+        ail = ch[self._ail_ch]
+        ele = ch[self._ele_ch]
+        rud = ch[self._rud_ch]
+        ppm_lost = ppm.lost
         # (3) checks
-        checks_cycles = self.checks.update(now_ticks, self.ppm.lost, thr, rud)
-        enabled = self.checks.motors_enabled
-        failsafe = self.checks.state == 2
+        checks_cycles = checks.update(now_ticks, ppm_lost, thr, rud)
+        enabled = checks.motors_enabled
         # (4) control
         imu = self.imu
-        if failsafe:
-            thr, ail, ele, rud = s.failsafe_throttle_us, 1500, 1500, 1500
+        if checks.state == FAILSAFE:
+            thr, ail, ele, rud = self._failsafe_throttle_us, 1500, 1500, 1500
         # On arming, and while the throttle is still low (on the ground, where the integrators
         # would wind up against the floor and the arming rudder would turn the heading
         # setpoint), the PIDs restart and the heading setpoint follows the vehicle, as MultiWii
         # and most hobby firmware do.
-        ground_idle = thr < s.arm_throttle_low_us
+        ground_idle = thr < self._arm_throttle_low_us
+        pid_roll, pid_pitch, pid_yaw = self._pid_roll, self._pid_pitch, self._pid_yaw
         if enabled and (ground_idle or not self._armed_prev):
-            for pid in self.pids.values():
-                pid.reset()
+            pid_roll.reset()
+            pid_pitch.reset()
+            pid_yaw.reset()
             self.mapper.reset_heading(imu.yaw if imu is not None else 0)
         self._armed_prev = enabled
-        sp = self.mapper.update(thr, ail, ele, rud)
+        sp_roll, sp_pitch, sp_yaw, sp_throttle = self.mapper.update_values(thr, ail, ele, rud)
         if imu is not None:
-            u_roll = self.pids["roll"].step(sp.roll_cdeg, imu.roll, imu.p)
-            u_pitch = self.pids["pitch"].step(sp.pitch_cdeg, imu.pitch, imu.q)
-            u_yaw = self.pids["yaw"].step(sp.yaw_cdeg, imu.yaw, imu.r)
+            u_roll = pid_roll.step(sp_roll, imu.roll, imu.p)
+            u_pitch = pid_pitch.step(sp_pitch, imu.pitch, imu.q)
+            u_yaw = pid_yaw.step(sp_yaw, imu.yaw, imu.r)
         else:
             u_roll = u_pitch = u_yaw = 0
         if not enabled:
-            for pid in self.pids.values():
-                pid.reset()
-        out = mix(self.mixer_config, sp.throttle_mv, u_roll, u_pitch, u_yaw, armed=enabled)
-        self.compare = out.compare
+            pid_roll.reset()
+            pid_pitch.reset()
+            pid_yaw.reset()
+        out = mix(self.mixer_config, sp_throttle, u_roll, u_pitch, u_yaw, armed=enabled)
+        compare = out.compare
+        self.compare = compare
         self.u = (u_roll, u_pitch, u_yaw)
         control_cycles = (self._setpoint_cycles
                           + (self._mix_cycles if enabled else self._mix_disarmed_cycles)
-                          + sum(p.step_cycles for p in self.pids.values()))
+                          + self._pid_cycles)
         # (5) PWM and (6) log
         pwm_cycles = self._pwm_cycles
-        log_cycles = 0
         record = None
         if enabled:
             self._disarmed_at = None
         elif self._disarmed_at is None and self._armed_prev_log:
             self._disarmed_at = now_ticks
         self._armed_prev_log = enabled
-        log_now = s.log_when == "always" or enabled or (
-            self._disarmed_at is not None
-            and ((now_ticks - self._disarmed_at) & _U32) < self._log_tail_ticks)
-        if log_now and self.logger.due():
-            flags = self.checks.flags(self.ppm.lost)
-            if self.logger.dropped_since_last:
-                flags |= 1 << FLAG_BITS["log_dropped"]
+        disarmed_at = self._disarmed_at
+        log_now = self._log_always or enabled or (
+            disarmed_at is not None and ((now_ticks - disarmed_at) & _U32) < self._log_tail_ticks)
+        logger = self.logger
+        if log_now and logger.due():
+            flags = checks.flags(ppm_lost)
+            if logger.dropped_since_last:
+                flags |= FLAG_LOG_DROPPED
             if late:
-                flags |= 1 << FLAG_BITS["late"]
-            t_ms = (now_ticks * s.timer1_prescaler // (s.f_cpu_hz // 1000)) & _U32
+                flags |= FLAG_LATE
+            t_ms = (now_ticks * self._timer1_prescaler // self._cycles_per_ms) & _U32
             i = imu if imu is not None else ImuSample(0, 0, 0, 0, 0, 0, 0, 0, 0)
-            c = out.compare
             values = (t_ms, i.roll, i.pitch, i.yaw, i.p, i.q, i.r, thr, ail, ele, rud,
-                      u_roll, u_pitch, u_yaw, c[0], c[1], c[2], c[3], flags)
-            record, log_cycles = self.logger.format(values)
-            log_cycles += self.logger.check_cycles + self.costs.cycles("div_u32")
+                      u_roll, u_pitch, u_yaw, compare[0], compare[1], compare[2], compare[3],
+                      flags)
+            record, log_cycles = logger.format(values)
+            log_cycles += self._log_record_cycles
         else:
-            log_cycles = self.logger.check_cycles
-        self._cur = [start, late, imu_cycles, ppm_cycles, checks_cycles, control_cycles,
-                     pwm_cycles, log_cycles, isr_at_start, sample is not None]
+            log_cycles = self._log_check_cycles
+        self._in_tick = True
+        self._cur_start = start
+        self._cur_late = late
+        self._cur_imu = imu_cycles
+        self._cur_ppm = ppm_cycles
+        self._cur_checks = checks_cycles
+        self._cur_control = control_cycles
+        self._cur_pwm = pwm_cycles
+        self._cur_log = log_cycles
+        self._cur_isr_at_start = isr_at_start
+        self._cur_new_imu = sample is not None
+        self._cur_compare = compare
+        self._cur_record = record
         if late:
             self.ticks_late += 1
-        m = self.meter
-        for task, cyc in zip(TASKS, (imu_cycles, ppm_cycles, checks_cycles, control_cycles,
-                                     pwm_cycles, log_cycles), strict=True):
-            m.task = task
-            m.charge_cycles(cyc)
+        self.meter.charge_each(TASKS, [imu_cycles, ppm_cycles, checks_cycles, control_cycles,
+                                       pwm_cycles, log_cycles])
         # imu work of the imu-paced tick already ran in the idle loop; only the loop overhead
         # and the timer-paced parse take time here
         imu_time = imu_cycles if timer else self._loop_cycles
         script = self._script
         script.append([imu_time + ppm_cycles + checks_cycles + control_cycles, None, ()])
-        script.append([pwm_cycles, self._write_pwm, (out.compare,)])
-        script.append([log_cycles, self._commit_log, (record,)])
-        script.append([0, self._end_tick, ()])
+        script.append([pwm_cycles, self._write_pwm_cb, ()])  # this tick's _cur_compare
+        script.append([log_cycles, self._commit_log_cb, ()])  # and _cur_record
+        script.append([0, self._end_tick_cb, ()])
 
-    def _write_pwm(self, compare: tuple[int, int, int, int]) -> None:
+    def _write_pwm(self) -> None:
+        """End of the tick's "pwm" segment: its four compare values go to the OCRs."""
+        # the four channels written out (a loop over the tuple is generic iteration compiled)
         pwm = self.pwm_timers
-        for chan, ocr in enumerate(compare):
-            eff = pwm.write(chan, ocr, self.now)
-            if eff is not None:
-                self._pwm_out.append((eff, chan, ocr))
+        now = self.now
+        out = self._pwm_out
+        c0, c1, c2, c3 = self._cur_compare
+        eff = pwm.write(0, c0, now)
+        if eff is not None:
+            out.append((eff, 0, c0))
+        eff = pwm.write(1, c1, now)
+        if eff is not None:
+            out.append((eff, 1, c1))
+        eff = pwm.write(2, c2, now)
+        if eff is not None:
+            out.append((eff, 2, c2))
+        eff = pwm.write(3, c3, now)
+        if eff is not None:
+            out.append((eff, 3, c3))
 
-    def _commit_log(self, record: bytes | None) -> None:
+    def _commit_log(self) -> None:
+        """End of the tick's "log" segment: its record (if any) into the TX ring, or dropped."""
+        record = self._cur_record
         if record is None:
             return
         lg = self.logger
-        if self.usart.tx_free() < len(record):
+        usart = self.usart
+        n = len(record)
+        if usart.tx_free() < n:
             lg.dropped += 1
             lg.dropped_since_last = True
             return
-        self.usart.tx_enqueue(record, self.now)
+        usart.tx_enqueue(record, self.now)
         lg.records += 1
-        lg.bytes_written += len(record)
+        lg.bytes_written += n
         lg.dropped_since_last = False
 
     def _end_tick(self) -> None:
-        cur = self._cur
-        assert cur is not None
+        assert self._in_tick
         end = self.now
-        start = cur[0]
-        isr = self.interrupts.isr_cycles - cur[8]
-        self.ticks.append(TickRecord(start, end, cur[1], cur[2], cur[3], cur[4], cur[5], cur[6],
-                                     cur[7], isr, cur[9]))
+        start = self._cur_start
+        isr = self.interrupts.isr_cycles - self._cur_isr_at_start
+        self.ticks.append(TickRecord(start, end, self._cur_late, self._cur_imu, self._cur_ppm,
+                                     self._cur_checks, self._cur_control, self._cur_pwm,
+                                     self._cur_log, isr, self._cur_new_imu))
         if end - start > self.period_cycles:
             self.overruns += 1
         self._ticks_done += 1
         self._idle_since = end
-        self._cur = None
+        self._in_tick = False
 
     # ------------------------------------------------------------------------------ outputs
 

@@ -23,6 +23,7 @@ so the gap shows in the log.
 from __future__ import annotations
 
 import struct
+from binascii import crc_hqx
 from collections.abc import Sequence
 from typing import Final
 
@@ -36,7 +37,6 @@ LAYOUTS: Final[dict[str, tuple[LogField, ...]]] = {"default": tuple(DEFAULT_LAYO
 _SIZES: Final = {"u8": 1, "s8": 1, "u16": 2, "s16": 2, "u32": 4, "s32": 4}
 _SIGNED: Final = {"s8", "s16", "s32"}
 _UNSIGNED: Final = {1: "B", 2: "H", 4: "I"}  # struct codes by size
-_XMODEM_POLY: Final = 0x1021
 
 
 def header_line(layout: Sequence[LogField], form: str) -> bytes:
@@ -45,17 +45,10 @@ def header_line(layout: Sequence[LogField], form: str) -> bytes:
     return f"#KLOG1,{form},{specs}\r\n".encode("ascii")
 
 
-def _crc_table() -> tuple[int, ...]:
-    table = []
-    for byte in range(256):
-        crc = byte << 8
-        for _ in range(8):
-            crc = ((crc << 1) ^ _XMODEM_POLY) if crc & 0x8000 else (crc << 1)
-        table.append(crc & 0xFFFF)
-    return tuple(table)
-
-
-_CRC: Final = _crc_table()
+_SYNC: Final = b"\xa5\x5a"
+# struct codes by size with the ctype's sign: a value in its ctype's range packs to the same
+# bytes as its two's-complement wrap packed unsigned, without a mask per field
+_SIGNED_CODES: Final = {1: "b", 2: "h", 4: "i"}
 
 
 class FlightLogger:
@@ -75,8 +68,15 @@ class FlightLogger:
         self.ctypes = tuple(f.ctype for f in self.layout)
         self.header = header_line(self.layout, form)
         self.payload_len = sum(_SIZES[t] for t in self.ctypes)
-        self._masks = tuple((1 << (8 * _SIZES[t])) - 1 for t in self.ctypes)
+        self._masks = [(1 << (8 * _SIZES[t])) - 1 for t in self.ctypes]
         self._bin_body = struct.Struct("<B" + "".join(_UNSIGNED[_SIZES[t]] for t in self.ctypes))
+        # bound once: a method lookup on the Struct per record is a generic getattr compiled
+        self._pack_typed = struct.Struct("<B" + "".join(
+            (_SIGNED_CODES if t in _SIGNED else _UNSIGNED)[_SIZES[t]] for t in self.ctypes)).pack
+        self._bin = form == "bin"
+        # per field, for the text form: width in bits, signedness, cycles per decimal digit
+        self._field_bits = [8 * _SIZES[t] for t in self.ctypes]
+        self._field_signed = [t in _SIGNED for t in self.ctypes]
         if self.payload_len > 255:
             raise FirmwareConfigError("logger: binary payload longer than 255 bytes")
         self.max_record_len = (
@@ -91,6 +91,8 @@ class FlightLogger:
         self.digit16_cycles = c("log_text_digit16")
         self.digit32_cycles = c("log_text_digit32")
         self.minus_cycles = c("log_text_minus")
+        self._digit_cycles = [self.digit32_cycles if b == 32 else self.digit16_cycles
+                              for b in self._field_bits]
         self.bin_cycles = c("log_bin_record")
         self.check_cycles = c("call_ret") + 4 * c("ld_st_byte") + c("cmp16") + c("branch")
         self.reset()
@@ -118,36 +120,40 @@ class FlightLogger:
         returns (bytes, formatting cycles). Values are wrapped to their ctype as C stores them."""
         seq = self.seq
         self.seq = (seq + 1) & 0xFFFF
-        vals = (seq, *values)
-        if len(vals) != len(self.ctypes):
+        n = len(self.ctypes)
+        if len(values) + 1 != n:
             raise FirmwareConfigError(
-                f"logger: {len(vals)} values for a {len(self.ctypes)}-field layout"
+                f"logger: {len(values) + 1} values for a {n}-field layout"
             )
-        if self.form == "bin":
-            # each value wrapped to its ctype's width (as C stores it), then packed unsigned
-            body = self._bin_body.pack(self.payload_len,
-                                       *[v & m for v, m in zip(vals, self._masks, strict=True)])
-            crc = 0
-            table = _CRC
-            for b in body:
-                crc = ((crc << 8) & 0xFF00) ^ table[(crc >> 8) ^ b]
-            record = b"\xa5\x5a" + body + crc.to_bytes(2, "big")
+        if self._bin:
+            try:
+                body = self._pack_typed(self.payload_len, seq, *values)
+            except struct.error:  # a value outside its ctype's range: wrap it as C stores it
+                masks = self._masks
+                vals = [seq, *values]
+                body = self._bin_body.pack(self.payload_len,
+                                           *[vals[k] & masks[k] for k in range(n)])
+            # binascii.crc_hqx with init 0 is CRC-16/XMODEM (poly 0x1021, MSB first), in C
+            record = _SYNC + body + crc_hqx(body, 0).to_bytes(2, "big")
             self.bytes_formatted += len(record)
             return record, self.bin_cycles
+        vals = [seq, *values]
+        masks = self._masks
+        widths = self._field_bits
+        signed = self._field_signed
+        digit = self._digit_cycles
         parts = []
         cycles = self.text_record_cycles
-        d16 = self.digit16_cycles
-        d32 = self.digit32_cycles
-        for v, t in zip(vals, self.ctypes, strict=True):
-            bits = 8 * _SIZES[t]
-            v &= (1 << bits) - 1
-            if t in _SIGNED and v >> (bits - 1):
+        for k in range(n):
+            bits = widths[k]
+            v = vals[k] & masks[k]
+            if signed[k] and v >> (bits - 1):
                 v -= 1 << bits
                 text = str(v)
-                cycles += self.minus_cycles + (len(text) - 1) * (d32 if bits == 32 else d16)
+                cycles += self.minus_cycles + (len(text) - 1) * digit[k]
             else:
                 text = str(v)
-                cycles += len(text) * (d32 if bits == 32 else d16)
+                cycles += len(text) * digit[k]
             parts.append(text)
         line = (",".join(parts) + "\r\n").encode("ascii")
         self.bytes_formatted += len(line)

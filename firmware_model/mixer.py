@@ -86,29 +86,42 @@ def mv_to_compare(mv: int, k_q16: int) -> int:
     return 0 if c < 0 else 255 if c > 255 else c
 
 
+_OFF: Final = (0, 0, 0, 0)
+
+
+def _clip(m: int, top: int) -> int:
+    return 0 if m < 0 else top if m > top else m
+
+
 def mix(cfg: MixerConfig, throttle_mv: int, roll_mv: int, pitch_mv: int, yaw_mv: int,
         armed: bool = True) -> MixerOutput:
     """Mix one loop's commands (mV) into four motors; all off when not armed."""
     if not armed:
-        return MixerOutput((0, 0, 0, 0), (0, 0, 0, 0), 0, False)
+        return MixerOutput(_OFF, _OFF, 0, False)
     top = cfg.vbat_nominal_mv
-    diff = [sr * roll_mv + sp * pitch_mv + sy * yaw_mv for sr, sp, sy in MIX_SIGNS]
+    # MIX_SIGNS written out motor by motor (compiled, a loop over the sign tuples and the
+    # lists it builds cost more than the arithmetic; test_mixer holds the two equal)
+    d1 = -roll_mv + pitch_mv + yaw_mv
+    d2 = roll_mv + pitch_mv - yaw_mv
+    d3 = roll_mv - pitch_mv + yaw_mv
+    d4 = -roll_mv - pitch_mv - yaw_mv
     t = 0 if throttle_mv < 0 else top if throttle_mv > top else throttle_mv
     saturated = t != throttle_mv
-    excess = t + max(diff) - top
+    dmax = d1 if d1 > d2 else d2
+    dmax = dmax if dmax > d3 else d3
+    dmax = dmax if dmax > d4 else d4
+    excess = t + dmax - top
     if excess > 0:
         t -= excess
         saturated = True
-    motors = []
-    for d in diff:
-        m = t + d
-        if m < 0 or m > top:
-            saturated = True
-            m = 0 if m < 0 else top
-        motors.append(m)
+    m1, m2, m3, m4 = t + d1, t + d2, t + d3, t + d4
+    if not (0 <= m1 <= top and 0 <= m2 <= top and 0 <= m3 <= top and 0 <= m4 <= top):
+        saturated = True
+        m1, m2, m3, m4 = _clip(m1, top), _clip(m2, top), _clip(m3, top), _clip(m4, top)
     k = cfg.compare_k_q16
-    compare = tuple(mv_to_compare(m, k) for m in motors)
-    return MixerOutput(tuple(motors), compare, t, saturated)  # type: ignore[arg-type]
+    compare = (mv_to_compare(m1, k), mv_to_compare(m2, k), mv_to_compare(m3, k),
+               mv_to_compare(m4, k))
+    return MixerOutput((m1, m2, m3, m4), compare, t, saturated)
 
 
 # AVR cost of one mix() call, armed and disarmed (the kernel-level ops measured on simavr).

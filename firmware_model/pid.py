@@ -49,7 +49,7 @@ from typing import Final
 
 from firmware_model.cycles import CostTable, CycleMeter
 from firmware_model.errors import FirmwareConfigError
-from firmware_model.fixedpoint import sat_sym, to_s16, to_s32
+from firmware_model.fixedpoint import sat_sym, to_s32
 from firmware_model.records import Record
 
 __all__ = [
@@ -199,18 +199,53 @@ def wrap_cdeg(x: int) -> int:
     return (x + 18000) % 36000 - 18000
 
 
+_S16_SYM: Final = 0x7FFF
+
+
+def _sat16_sym(x: int) -> int:
+    """`sat_sym(x, "s16")` (-32767..32767) without the ctype lookup: it runs on every step."""
+    return -_S16_SYM if x < -_S16_SYM else _S16_SYM if x > _S16_SYM else x
+
+
 def _error(setpoint_cdeg: int, angle_cdeg: int, wrap_angle: bool) -> int:
     # In s32: two s16 angles can differ by more than INT16_MAX (yaw +179 deg vs -179 deg).
     e = to_s32(setpoint_cdeg - angle_cdeg)
     if wrap_angle:
         return wrap_cdeg(e)
-    return -ERROR_LIMIT_CDEG if e < -ERROR_LIMIT_CDEG else min(e, ERROR_LIMIT_CDEG)
+    lim = ERROR_LIMIT_CDEG
+    return -lim if e < -lim else lim if e > lim else e
 
 
 def _rshift_round(x: int, bits: int) -> int:
     """x / 2^bits rounded half away from zero (C: negate, add half, shift, negate)."""
     half = 1 << (bits - 1)
     return (x + half) >> bits if x >= 0 else -((-x + half) >> bits)
+
+
+def _gain_mul(k: int, x: int) -> int:
+    """k * x for a gain k >= 0. The same product with the sign split off: compiled (mypyc), a
+    product with a negative operand leaves the native fast path for Python objects."""
+    return k * x if x >= 0 else -(k * -x)
+
+
+def _pid_kernel(gains: PidGains, limits: PidLimits, i_acc: int, setpoint_cdeg: int,
+                angle_cdeg: int, rate_mrad_s: int) -> tuple[int, int, int, int, int]:
+    """The step's arithmetic: (i_acc, p_mv, i_mv, d_mv, u_mv) after one loop period. A tuple
+    of ints (a C struct when compiled, no object), so that PidAxis keeps its state without a
+    PidState per step; `pid_step` wraps it."""
+    e = _error(setpoint_cdeg, angle_cdeg, limits.wrap_angle)
+    rate = _sat16_sym(rate_mrad_s)
+    p = _rshift_round(_gain_mul(gains.kp_q16, e), KP_FRAC_BITS)
+    i_lim = limits.i_limit_mv << I_FRAC_BITS
+    i_acc = i_acc + _gain_mul(gains.ki_q20, e)
+    i_acc = -i_lim if i_acc < -i_lim else i_lim if i_acc > i_lim else i_acc
+    i = _rshift_round(i_acc, I_FRAC_BITS)
+    d = -_rshift_round(_gain_mul(gains.kd_q16, rate), KD_FRAC_BITS)
+    lim = limits.out_limit_mv
+    u = p + i + d
+    u = -lim if u < -lim else lim if u > lim else u
+    # the logged terms are int16_t of the symmetric saturation: already in range, no wrap
+    return i_acc, _sat16_sym(p), i, _sat16_sym(d), u
 
 
 def pid_step(
@@ -222,19 +257,9 @@ def pid_step(
     rate_mrad_s: int,
 ) -> PidState:
     """One loop period of the fixed-point PID: returns the new state (u_mv is the output)."""
-    e = _error(setpoint_cdeg, angle_cdeg, limits.wrap_angle)
-    rate = sat_sym(rate_mrad_s, "s16")
-    p = _rshift_round(gains.kp_q16 * e, KP_FRAC_BITS)
-    i_lim = limits.i_limit_mv << I_FRAC_BITS
-    i_acc = state.i_acc + gains.ki_q20 * e
-    i_acc = -i_lim if i_acc < -i_lim else i_lim if i_acc > i_lim else i_acc
-    i = _rshift_round(i_acc, I_FRAC_BITS)
-    d = -_rshift_round(gains.kd_q16 * rate, KD_FRAC_BITS)
-    lim = limits.out_limit_mv
-    u = p + i + d
-    u = -lim if u < -lim else lim if u > lim else u
-    return PidState(i_acc=i_acc, p_mv=to_s16(sat_sym(p, "s16")), i_mv=i,
-                    d_mv=to_s16(sat_sym(d, "s16")), u_mv=u)
+    i_acc, p_mv, i_mv, d_mv, u_mv = _pid_kernel(gains, limits, state.i_acc, setpoint_cdeg,
+                                                angle_cdeg, rate_mrad_s)
+    return PidState(i_acc=i_acc, p_mv=p_mv, i_mv=i_mv, d_mv=d_mv, u_mv=u_mv)
 
 
 def pid_reference(
@@ -270,15 +295,36 @@ PID_STEP_WRAP_OPS: Final[dict[str, int]] = {"pid_step_wrap": 1}
 
 
 class PidAxis:
-    """One axis's PID with its state, charging its cycles to a CycleMeter (cached total)."""
+    """One axis's PID with its state, charging its cycles to a CycleMeter (cached total).
+
+    The state is held as plain ints (`state` builds the PidState on demand): the flight steps
+    three axes on every tick and reads only the output.
+    """
 
     def __init__(self, gains: PidGains, limits: PidLimits, meter: CycleMeter | None = None) -> None:
         self.gains = gains
         self.limits = limits
         self.meter = meter
-        self.state = PidState()
+        self._i_acc = 0
+        self._p_mv = 0
+        self._i_mv = 0
+        self._d_mv = 0
+        self._u_mv = 0
         ops = PID_STEP_WRAP_OPS if limits.wrap_angle else PID_STEP_OPS
         self._step_cycles = (meter.costs if meter is not None else _costs()).total(ops)
+
+    @property
+    def state(self) -> PidState:
+        """The state after the last step (integral accumulator and logged terms)."""
+        return PidState(self._i_acc, self._p_mv, self._i_mv, self._d_mv, self._u_mv)
+
+    @state.setter
+    def state(self, state: PidState) -> None:
+        self._i_acc = state.i_acc
+        self._p_mv = state.p_mv
+        self._i_mv = state.i_mv
+        self._d_mv = state.d_mv
+        self._u_mv = state.u_mv
 
     @property
     def step_cycles(self) -> int:
@@ -287,15 +333,24 @@ class PidAxis:
 
     def reset(self) -> None:
         """Zero the integral and the logged terms (at arming)."""
-        self.state = PidState()
+        self._i_acc = 0
+        self._p_mv = 0
+        self._i_mv = 0
+        self._d_mv = 0
+        self._u_mv = 0
 
     def step(self, setpoint_cdeg: int, angle_cdeg: int, rate_mrad_s: int) -> int:
         """Run one loop period; returns the output in mV (s16)."""
-        self.state = pid_step(self.gains, self.limits, self.state, setpoint_cdeg, angle_cdeg,
-                              rate_mrad_s)
+        i_acc, p_mv, i_mv, d_mv, u_mv = _pid_kernel(self.gains, self.limits, self._i_acc,
+                                                    setpoint_cdeg, angle_cdeg, rate_mrad_s)
+        self._i_acc = i_acc
+        self._p_mv = p_mv
+        self._i_mv = i_mv
+        self._d_mv = d_mv
+        self._u_mv = u_mv
         if self.meter is not None:
             self.meter.charge_cycles(self._step_cycles)
-        return self.state.u_mv
+        return u_mv
 
 
 def _costs() -> CostTable:

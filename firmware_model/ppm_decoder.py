@@ -65,6 +65,10 @@ class PpmDecoder:
         if self.max_ticks > 0xFFFF or self.sync_ticks > 0xFFFF:
             raise FirmwareConfigError("ppm: pulse limits exceed the 16-bit Timer1 range")
         self._init_costs(costs)
+        # ticks -> us as the poll does it per channel (numerator, and whether it is the
+        # identity: 1 tick = 1 us at 8 MHz with /8, the flight build)
+        self._us_num = timer1_prescaler * 1_000_000
+        self._ticks_are_us = self._us_num == f_cpu_hz
         self.reset()
 
     def _us_to_ticks(self, us: int) -> int:
@@ -162,8 +166,11 @@ class PpmDecoder:
         """The PPM task at firmware time `now_ticks` (u32 Timer1 ticks); returns its cycles."""
         if self.frame_counter != self.seen_counter:
             self.seen_counter = self.frame_counter
-            conv = self.ticks_to_us
-            self.channels_us = tuple(conv(t) for t in self.frame_ticks)
+            if self._ticks_are_us:
+                self.channels_us = tuple(self.frame_ticks)
+            else:  # ticks_to_us per channel, inline (a generator of method calls when compiled)
+                num, f = self._us_num, self.f_cpu_hz
+                self.channels_us = tuple([t * num // f for t in self.frame_ticks])
             self.last_frame_ticks = now_ticks
             self.lost = False
             self.ever_received = True

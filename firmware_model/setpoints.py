@@ -92,34 +92,47 @@ class StickMapper:
         self._angle_k_q16 = _div_round(cfg.max_angle_cdeg << _Q, span)
         self._yaw_k = _div_round(cfg.max_yaw_rate_cdeg_s << YAW_Q, span * cfg.loop_hz)
         self._thr_k_q16 = _div_round(cfg.throttle_max_mv << _Q, cfg.max_us - cfg.min_us)
+        # the settings the per-loop mapping reads, as plain ints on the mapper (read once here,
+        # not through the config object on every stick of every loop)
+        self._min_us = cfg.min_us
+        self._centre_us = cfg.centre_us
+        self._max_us = cfg.max_us
+        self._deadband_us = cfg.deadband_us
+        self._max_angle_cdeg = cfg.max_angle_cdeg
+        self._throttle_max_mv = cfg.throttle_max_mv
         self._yaw_acc = 0
 
     def _stick(self, width_us: int) -> int:
         """Deflection from centre in us after clamping and deadband (-span..span)."""
-        c = self.cfg
-        w = c.min_us if width_us < c.min_us else c.max_us if width_us > c.max_us else width_us
-        x = w - c.centre_us
-        if x > c.deadband_us:
-            x -= c.deadband_us
-        elif x < -c.deadband_us:
-            x += c.deadband_us
+        lo = self._min_us
+        hi = self._max_us
+        w = lo if width_us < lo else hi if width_us > hi else width_us
+        x = w - self._centre_us
+        db = self._deadband_us
+        if x > db:
+            x -= db
+        elif x < -db:
+            x += db
         else:
             return 0
-        return -self._span_us if x < -self._span_us else min(x, self._span_us)
+        span = self._span_us
+        return -span if x < -span else span if x > span else x
 
     def angle_cdeg(self, width_us: int) -> int:
         """Roll/pitch setpoint for one stick, cdeg, |value| <= max_angle_cdeg, odd-symmetric."""
         x = self._stick(width_us)
-        a = (abs(x) * self._angle_k_q16 + (1 << (_Q - 1))) >> _Q
-        a = min(a, self.cfg.max_angle_cdeg)
+        a = ((x if x >= 0 else -x) * self._angle_k_q16 + (1 << (_Q - 1))) >> _Q
+        if a > self._max_angle_cdeg:
+            a = self._max_angle_cdeg
         return a if x >= 0 else -a
 
     def throttle_mv(self, width_us: int) -> int:
         """Base motor command in mV, 0..throttle_max_mv."""
-        c = self.cfg
-        w = c.min_us if width_us < c.min_us else c.max_us if width_us > c.max_us else width_us
-        t = ((w - c.min_us) * self._thr_k_q16 + (1 << (_Q - 1))) >> _Q
-        return min(t, c.throttle_max_mv)
+        lo = self._min_us
+        hi = self._max_us
+        w = lo if width_us < lo else hi if width_us > hi else width_us
+        t = ((w - lo) * self._thr_k_q16 + (1 << (_Q - 1))) >> _Q
+        return t if t < self._throttle_max_mv else self._throttle_max_mv
 
     @property
     def yaw_cdeg(self) -> int:
@@ -133,11 +146,20 @@ class StickMapper:
 
     def update(self, thr_us: int, ail_us: int, ele_us: int, rud_us: int) -> Setpoints:
         """One loop: map the sticks, integrate the heading rate, wrap at +-180 deg."""
-        acc = self._yaw_acc + self._stick(rud_us) * self._yaw_k
+        roll, pitch, yaw, thr = self.update_values(thr_us, ail_us, ele_us, rud_us)
+        return Setpoints(roll, pitch, yaw, thr)
+
+    def update_values(self, thr_us: int, ail_us: int, ele_us: int,
+                      rud_us: int) -> tuple[int, int, int, int]:
+        """`update` as the Setpoints' values (roll, pitch, yaw cdeg, throttle mV): a tuple of
+        ints, no object, for the loop tick."""
+        x = self._stick(rud_us)
+        # the sign split off the product: compiled, a negative operand leaves the native path
+        acc = self._yaw_acc + (x * self._yaw_k if x >= 0 else -(-x * self._yaw_k))
         if acc >= _HALF_TURN:
             acc -= _FULL_TURN
         elif acc < -_HALF_TURN:
             acc += _FULL_TURN
         self._yaw_acc = acc
-        return Setpoints(self.angle_cdeg(ail_us), self.angle_cdeg(ele_us), self.yaw_cdeg,
-                         self.throttle_mv(thr_us))
+        return (self.angle_cdeg(ail_us), self.angle_cdeg(ele_us), acc >> YAW_Q,
+                self.throttle_mv(thr_us))

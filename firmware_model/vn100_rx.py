@@ -61,11 +61,16 @@ __all__ = [
 SYNC: Final = 0xFA
 # Common group field sizes by bit (WIRE_FORMATS §1.1 table [VNLIB BinaryGroupLengths]).
 COMMON_FIELD_SIZES: Final[tuple[int, ...]] = (8, 8, 8, 12, 16, 12, 24, 12, 12, 24, 20, 28, 2, 4, 8)
-_YPR_BIT, _RATE_BIT, _ACCEL_BIT = 3, 5, 8
+# Module constants are Final so that mypyc compiles them to C constants: a plain module global
+# is a dict lookup on every use (float32_convert runs nine times per packet).
+_YPR_BIT: Final = 3
+_RATE_BIT: Final = 5
+_ACCEL_BIT: Final = 8
 SCALE_CDEG: Final = 100  # deg -> cdeg
 SCALE_MRAD: Final = 1000  # rad/s -> mrad/s
 SCALE_CM: Final = 100  # m/s^2 -> cm/s^2
-_S16_MIN, _S16_MAX = -32768, 32767
+_S16_MIN: Final = -32768
+_S16_MAX: Final = 32767
 ASCII_MAX_LEN: Final = 160
 
 
@@ -88,8 +93,14 @@ class ImuSample(Record):
 
 
 # How __mulsf3 + __fixsfsi run on a field (the cost classes of `float32_convert`).
-FIELD_ZERO, FIELD_SUBNORMAL, FIELD_TINY, FIELD_NORMAL, FIELD_BIG, FIELD_MUL_OVF, FIELD_NAN_INF = range(7)
-_INT32_MIN_SAT16: Final = _S16_MIN  # sat16(INT32_MIN): __fixsfsi's answer for NaN, inf, |x| >= 2^31
+FIELD_ZERO: Final = 0
+FIELD_SUBNORMAL: Final = 1
+FIELD_TINY: Final = 2
+FIELD_NORMAL: Final = 3
+FIELD_BIG: Final = 4
+FIELD_MUL_OVF: Final = 5
+FIELD_NAN_INF: Final = 6
+_INT32_MIN_SAT16: Final = -32768  # sat16(INT32_MIN): __fixsfsi's answer for NaN, inf, |x| >= 2^31
 
 
 def float32_convert(bits: int, scale: int) -> tuple[int, int, int]:
@@ -201,11 +212,20 @@ class Vn100BinaryReceiver:
         # __fixsfsi shifts the 24-bit significand by 150 - exponent: bytes, then bits
         by_exp = {x: normal + ((150 - x) >> 3) * rbyte + ((150 - x) & 7) * rbit if x < 150
                   else normal + (x - 150) * lbit for x in _NORMAL_EXPS}
-        self._field_cycles = (c("vn_field_zero"), c("vn_field_subnormal"), c("vn_field_tiny"),
-                              0, c("vn_field_big"), c("vn_field_mul_ovf"), c("vn_field_nan_inf"))
-        self._normal_cycles = by_exp
-        self._fields = ((self._ypr, SCALE_CDEG), (self._rate, SCALE_MRAD)) + (
-            () if self._accel is None else ((self._accel, SCALE_CM),))
+        # indexed by cost class, and by product exponent for FIELD_NORMAL (0 where unused):
+        # lists, so that the per-field lookup is a native index, not a dict or tuple probe
+        self._field_cycles = [c("vn_field_zero"), c("vn_field_subnormal"), c("vn_field_tiny"),
+                              0, c("vn_field_big"), c("vn_field_mul_ovf"), c("vn_field_nan_inf")]
+        self._normal_cycles = [by_exp.get(x, 0) for x in range(256)]
+        # one unpack of all the float fields' IEEE bits (3 x u32 each, in payload order:
+        # the offsets grow with the field bit), pad bytes skipping what lies between them
+        spans = [self._ypr, self._rate] + ([] if self._accel is None else [self._accel])
+        fmt = "<"
+        at = 0
+        for o in spans:
+            fmt += f"{o - at}x3I"
+            at = o + 12
+        self._unpack_fields = struct.Struct(fmt).unpack_from
         self.finalize_cycles = 9 * by_exp[140]  # a typical good packet's decode (flight.py)
         self.reset()
 
@@ -324,23 +344,28 @@ class Vn100BinaryReceiver:
                     cycles += (n - hend) * self.crc_cycles
                 return cycles
 
+    def _field(self, bits: int, scale: int) -> tuple[int, int]:
+        """One float field: (fixed-point value, cycles of its conversion)."""
+        v, cls, pexp = float32_convert(bits, scale)
+        return v, (self._normal_cycles[pexp] if cls == FIELD_NORMAL else self._field_cycles[cls])
+
     def _decode(self, buf: bytearray) -> tuple[ImuSample, int]:
-        conv = float32_convert
-        fixed = self._field_cycles
-        normal = self._normal_cycles
-        vals = []
-        cycles = 0
-        for o, scale in self._fields:
-            for bits in _UNPACK3(buf, o):
-                v, cls, pexp = conv(bits, scale)
-                vals.append(v)
-                cycles += normal[pexp] if cls == FIELD_NORMAL else fixed[cls]
+        # unrolled over the nine fields (one packet per tick: loops over tuples and a star
+        # call cost more than the conversions themselves when compiled)
+        w = self._unpack_fields(buf)
+        yaw, c0 = self._field(w[0], SCALE_CDEG)
+        pitch, c1 = self._field(w[1], SCALE_CDEG)
+        roll, c2 = self._field(w[2], SCALE_CDEG)
+        p, c3 = self._field(w[3], SCALE_MRAD)
+        q, c4 = self._field(w[4], SCALE_MRAD)
+        r, c5 = self._field(w[5], SCALE_MRAD)
+        cycles = c0 + c1 + c2 + c3 + c4 + c5
         if self._accel is None:
-            vals += (0, 0, 0)
-        return ImuSample(*vals), cycles
-
-
-_UNPACK3: Final = struct.Struct("<3I").unpack_from
+            return ImuSample(yaw, pitch, roll, p, q, r, 0, 0, 0), cycles
+        ax, c6 = self._field(w[6], SCALE_CM)
+        ay, c7 = self._field(w[7], SCALE_CM)
+        az, c8 = self._field(w[8], SCALE_CM)
+        return ImuSample(yaw, pitch, roll, p, q, r, ax, ay, az), cycles + c6 + c7 + c8
 
 
 _HEX: Final = {c: i for i, c in enumerate(b"0123456789ABCDEF")}

@@ -1,6 +1,18 @@
 """Arming, disarming and failsafe state machine (firmware clock: 1 us ticks at 8 MHz)."""
 
-from firmware_model.checks import ARMED, DISARMED, FAILSAFE, FlightChecks
+from firmware_model.checks import (
+    ARMED,
+    DISARMED,
+    FAILSAFE,
+    FLAG_ARMED,
+    FLAG_BITS,
+    FLAG_FAILSAFE,
+    FLAG_IMU_LOST,
+    FLAG_LATE,
+    FLAG_LOG_DROPPED,
+    FLAG_PPM_LOST,
+    FlightChecks,
+)
 from firmware_model.cycles import default_costs
 from firmware_model.settings import FirmwareSettings
 
@@ -75,3 +87,9 @@ def test_no_arming_without_ppm():
     c = make()
     run(c, 0, 2000, True, 1000, 2000)
     assert c.state == DISARMED
+
+
+def test_flag_masks_are_the_flag_bits():
+    masks = {"armed": FLAG_ARMED, "failsafe": FLAG_FAILSAFE, "ppm_lost": FLAG_PPM_LOST,
+             "imu_lost": FLAG_IMU_LOST, "log_dropped": FLAG_LOG_DROPPED, "late": FLAG_LATE}
+    assert masks == {name: 1 << bit for name, bit in FLAG_BITS.items()}

@@ -156,3 +156,22 @@ def test_time_conversion():
     assert cycles_to_ns(1, 8_000_000) == 125
     assert ns_to_cycles(5_000_000, 8_000_000) == 40_000
     assert cycles_to_ns(ns_to_cycles(123_456_000, 8_000_000), 8_000_000) == 123_456_000
+
+
+def test_charge_each_is_a_task_and_a_charge_per_entry():
+    tasks = ("imu", "ppm", "imu", "log")
+    cycles = [5, 0, 7, 11]
+    one, each = CycleMeter(), CycleMeter()
+    one.task = each.task = "isr"
+    one.charge_cycles(3)
+    each.charge_cycles(3)
+    for task, c in zip(tasks, cycles, strict=True):
+        one.task = task
+        one.charge_cycles(c)
+    each.charge_each(tasks, cycles)
+    assert list(each.by_task.items()) == list(one.by_task.items())  # same insertion order
+    assert each.total == one.total and each.task == one.task == "log"
+    with pytest.raises(CostTableError):
+        each.charge_each(("imu",), [-1])
+    with pytest.raises(CostTableError):
+        each.charge_each(("imu", "ppm"), [1])

@@ -69,3 +69,25 @@ def test_text_cycles_count_digits_and_signs():
     _, bin_cycles = FlightLogger("default", "bin", 1, default_costs()).format(vals)
     assert bin_cycles == c("log_bin_record")
     assert lg.write_cycles == c("serial_write")
+
+
+WRAP = {"u8": 8, "u16": 16, "s16": 16, "u32": 32}
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.lists(st.integers(-(1 << 40), 1 << 40), min_size=len(DEFAULT_LAYOUT) - 1,
+                max_size=len(DEFAULT_LAYOUT) - 1), st.sampled_from(["bin", "text"]))
+def test_out_of_range_values_wrap_as_c_stores_them(vals, form):
+    # the binary form packs in-range values directly and wraps the others: both give the
+    # bytes of the two's-complement wrap into each field's ctype
+    lg = FlightLogger("default", form, 1, default_costs())
+    record, _ = lg.format(vals)
+    wrapped = [0]
+    for v, f in zip(vals, DEFAULT_LAYOUT[1:], strict=True):
+        bits = WRAP[f.ctype]
+        w = v & ((1 << bits) - 1)
+        if f.ctype.startswith("s") and w >> (bits - 1):
+            w -= 1 << bits
+        wrapped.append(w)
+    encode = encode_binary if form == "bin" else encode_text
+    assert record == encode(DEFAULT_LAYOUT, tuple(wrapped))

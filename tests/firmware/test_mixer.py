@@ -3,7 +3,7 @@
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from firmware_model.mixer import MixerConfig, mix, mv_to_compare
+from firmware_model.mixer import MIX_SIGNS, MixerConfig, mix, mv_to_compare
 
 CFG = MixerConfig(3700)
 S = settings(max_examples=200, deadline=None)
@@ -81,3 +81,32 @@ def test_mixer_charges_the_path_it_takes():
     assert m.total == m.costs.cycles("mix")
     mixer(1800, 0, 0, 0, armed=False)
     assert m.total == m.costs.cycles("mix") + m.costs.cycles("mix_disarmed")
+
+
+def _mix_by_signs(cfg, thr, roll, pitch, yaw):
+    """The mixer as the module docstring states it, over MIX_SIGNS: the twin of the
+    motor-by-motor `mix`."""
+    top = cfg.vbat_nominal_mv
+    diff = [sr * roll + sp * pitch + sy * yaw for sr, sp, sy in MIX_SIGNS]
+    t = min(max(thr, 0), top)
+    saturated = t != thr
+    if t + max(diff) - top > 0:
+        t -= t + max(diff) - top
+        saturated = True
+    motors = []
+    for d in diff:
+        m = t + d
+        saturated |= not 0 <= m <= top
+        motors.append(min(max(m, 0), top))
+    k = cfg.compare_k_q16
+    return tuple(motors), tuple(mv_to_compare(m, k) for m in motors), t, saturated
+
+
+@S
+@given(st.integers(1000, 5000), st.integers(-40000, 40000),
+       *[st.integers(-32768, 32767)] * 3)
+def test_written_out_mix_equals_the_sign_table(vbat, thr, roll, pitch, yaw):
+    cfg = MixerConfig(vbat)
+    out = mix(cfg, thr, roll, pitch, yaw)
+    assert (out.motor_mv, out.compare, out.throttle_mv, out.saturated) == _mix_by_signs(
+        cfg, thr, roll, pitch, yaw)

@@ -10,6 +10,7 @@ from firmware_model.errors import FirmwareConfigError
 from firmware_model.pid import (
     I_FRAC_BITS,
     PI,
+    PidAxis,
     PidLimits,
     PidState,
     exact_gains,
@@ -96,3 +97,46 @@ def test_derivative_on_measurement_and_yaw_wrap():
     gy = gains_from_decimal("4.00", "0", "0", loop_hz=200)
     s = pid_step(gy, PidLimits(100, 4000, wrap_angle=True), PidState(), 17900, -17900, 0)
     assert s.p_mv == round(Fraction(-200 * 4000, 18000) * PI)  # -2 deg, not +358 deg
+
+
+def _pid_step_by_ctypes(gains, limits, state, sp, angle, rate):
+    """pid_step as first written, with the fixedpoint helpers by ctype name."""
+    from firmware_model.fixedpoint import sat_sym, to_s16, to_s32
+    from firmware_model.pid import wrap_cdeg
+
+    e = to_s32(sp - angle)
+    e = wrap_cdeg(e) if limits.wrap_angle else max(-18000, min(e, 18000))
+    rate = sat_sym(rate, "s16")
+
+    def rnd(x, bits):
+        half = 1 << (bits - 1)
+        return (x + half) >> bits if x >= 0 else -((-x + half) >> bits)
+
+    p = rnd(gains.kp_q16 * e, 16)
+    i_lim = limits.i_limit_mv << I_FRAC_BITS
+    i_acc = max(-i_lim, min(i_lim, state.i_acc + gains.ki_q20 * e))
+    i = rnd(i_acc, I_FRAC_BITS)
+    d = -rnd(gains.kd_q16 * rate, 16)
+    u = max(-limits.out_limit_mv, min(limits.out_limit_mv, p + i + d))
+    return PidState(i_acc, to_s16(sat_sym(p, "s16")), i, to_s16(sat_sym(d, "s16")), u)
+
+
+@S
+@given(st.lists(st.tuples(st.integers(-40000, 40000), st.integers(-40000, 40000),
+                          st.integers(-70000, 70000)), min_size=1, max_size=30),
+       st.sampled_from(["pitch", "yaw"]), st.sampled_from(["1", "1.9"]))
+def test_step_equals_the_ctype_helpers(steps, axis, scale):
+    # rates beyond s16 saturate; scale 1.9: the largest gains that pass the s32 checks
+    g = gains_from_decimal(*TABLE_11_6[axis], loop_hz=200, scale=scale)
+    lim = PidLimits(300, 32767, axis == "yaw")
+    a = b = PidState()
+    axis = PidAxis(g, lim)
+    for sp, angle, rate in steps:
+        a = pid_step(g, lim, a, sp, angle, rate)
+        b = _pid_step_by_ctypes(g, lim, b, sp, angle, rate)
+        assert a == b
+        assert axis.step(sp, angle, rate) == a.u_mv and axis.state == a  # its int-held state
+    axis.state = PidState(i_acc=12345)
+    assert axis.state == PidState(12345)
+    axis.reset()
+    assert axis.state == PidState()

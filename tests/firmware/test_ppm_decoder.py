@@ -150,3 +150,16 @@ def test_channel_count_scales_the_frame_copies():
     d16 = PpmDecoder(f_cpu_hz=16_000_000, timer1_prescaler=8, channels=7, costs=default_costs())
     assert d16.poll_new_frame_cycles == (c("ppm_poll_new_frame")
                                          + 7 * (c("ppm_poll_copy_channel") + c("shift16_bit")))
+
+
+@settings(max_examples=30, deadline=None)
+@given(st.lists(st.integers(750, 2250), min_size=7, max_size=7),
+       st.sampled_from([(16_000_000, 8), (8_000_000, 64), (12_000_000, 8)]))
+def test_poll_converts_ticks_to_us_at_any_clock(ticks, clock):
+    # the poll's inline conversion is ticks_to_us per channel (not only the 1 tick = 1 us case)
+    f, prescaler = clock
+    dec = PpmDecoder(f_cpu_hz=f, timer1_prescaler=prescaler, channels=7, costs=default_costs())
+    dec.frame_ticks = list(ticks)
+    dec.frame_counter = 1
+    dec.poll(0)
+    assert dec.channels_us == tuple(dec.ticks_to_us(t) for t in ticks)

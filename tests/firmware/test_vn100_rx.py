@@ -8,7 +8,15 @@ from hypothesis import strategies as st
 
 from firmware_model.cycles import default_costs
 from firmware_model.flight import FlightFirmware
-from firmware_model.vn100_rx import Vn100AsciiReceiver, Vn100BinaryReceiver, float32_bits_to_fixed
+from firmware_model.vn100_rx import (
+    FIELD_NORMAL,
+    ImuSample,
+    Vn100AsciiReceiver,
+    Vn100BinaryReceiver,
+    binary_layout_for,
+    float32_bits_to_fixed,
+    float32_convert,
+)
 from protocols.vn100 import build_ascii, build_binary
 
 f32 = st.floats(width=32, allow_nan=False, allow_infinity=False, min_value=-300, max_value=300)
@@ -188,3 +196,46 @@ def test_rx_overrun_in_the_firmware_loses_packets_counted():
     fw.run_until(260_000_000)
     assert fw.usart.rx_ring_drops > 0
     assert fw.imu_rx.good < 40
+
+
+def _field_cycles(bits: int, scale: int) -> tuple[int, int]:
+    """(value, cycles) of one field by the module docstring's rule, from the cost table."""
+    c = default_costs().cycles
+    v, cls, pexp = float32_convert(bits, scale)
+    if cls == FIELD_NORMAL:
+        shift = 150 - pexp
+        cycles = c("vn_field_normal") + (
+            (shift >> 3) * c("vn_field_rshift_byte") + (shift & 7) * c("vn_field_rshift_bit")
+            if shift > 0 else -shift * c("vn_field_lshift_bit"))
+    else:
+        cycles = c(("vn_field_zero", "vn_field_subnormal", "vn_field_tiny", "", "vn_field_big",
+                    "vn_field_mul_ovf", "vn_field_nan_inf")[cls])
+    return v, cycles
+
+
+special_bits = st.one_of(st.integers(0, 0xFFFF_FFFF),
+                         st.sampled_from([0, 0x8000_0000, 1, 0x7F80_0000, 0xFF80_0000,
+                                          0x7FC0_0000, 0x4F00_0000, 0x3F80_0000]),
+                         st.floats(width=32).map(_bits))
+
+
+@settings(max_examples=80, deadline=None)
+@given(st.lists(special_bits, min_size=9, max_size=9), st.sampled_from([0x0128, 0x0028, 0x0168]))
+def test_decode_of_each_field_by_the_rule(words, fields):
+    # the unrolled decode: every field converted and charged on its own, accel 0 when absent
+    rx = Vn100BinaryReceiver(0x01, fields, default_costs())
+    header, plen, offsets = binary_layout_for(0x01, fields)
+    buf = bytearray(plen)
+    buf[0] = 0xFA
+    buf[1:4] = header
+    spans = [(3, 100), (5, 1000)] + ([(8, 100)] if 8 in offsets else [])
+    want_v, want_c = [], 0
+    for n, (bit, scale) in enumerate(spans):
+        struct.pack_into("<3I", buf, offsets[bit], *words[3 * n:3 * n + 3])
+        for w in words[3 * n:3 * n + 3]:
+            v, cyc = _field_cycles(w, scale)
+            want_v.append(v)
+            want_c += cyc
+    want_v += [0] * (9 - len(want_v))
+    sample, cycles = rx._decode(buf)
+    assert sample == ImuSample(*want_v) and cycles == want_c

@@ -373,15 +373,15 @@ class Flight:
             # window's first cycle is the last window's end
             q = t_end // den
             c1 = q * num + ((t_end - q * den) * num + den - 1) // den
-            levels, times = (pwm.edge_times_all(pin_cycle, c1) if pin_times is None
-                             else pin_times(pin_cycle, c1))
+            levels, toggles = (pwm.edge_times_all(pin_cycle, c1) if pin_times is None
+                               else pin_times(pin_cycle, c1))
             pin_cycle = c1
             for ch in range(4):
                 esc = escs[ch]
                 if esc_feed is None:
-                    esc.feed_pin(levels[ch], times[ch], t_end)
+                    esc.feed_pin(levels[ch], toggles[ch], t_end)
                 else:
-                    esc_feed[ch](levels[ch], times[ch], t_end)
+                    esc_feed[ch](levels[ch], toggles[ch], t_end)
                 if esc.duty_events:
                     events = esc.take_duty_events()
                     self._esc_events += len(events)
