@@ -69,6 +69,14 @@ _V_COMPA: Final = VECTORS["TIMER1_COMPA"]
 _V_RX: Final = VECTORS["USART_RX"]
 _V_UDRE: Final = VECTORS["USART_UDRE"]
 
+# What happens when a main-program work segment ends (FlightFirmware._script).
+_END_NOTHING: Final = 0
+_END_START_TICK: Final = 1  # the IMU-paced tick's logic, with _next_tick_late / _sample
+_END_WRITE_PWM: Final = 2
+_END_COMMIT_LOG: Final = 3
+_END_TICK: Final = 4
+_END_BOOT_DONE: Final = 5
+
 # Stick -> setpoint mapping per loop (setpoints.StickMapper.update), avr-gcc -Os shape
 # [estimate]: 4 channels clamped and deadbanded (cmp16/branch), 3 Q16 multiplies, the yaw
 # accumulator (add32, wrap cmp32) and the stores.
@@ -223,10 +231,6 @@ class FlightFirmware:
         self._log_tail_ticks = s.ms_to_timer1_ticks(s.log_tail_ms)
         self._log_check_cycles = self.logger.check_cycles
         self._log_record_cycles = self.logger.check_cycles + c("div_u32")  # + the t_ms divide
-        # the tick's script callbacks, bound once (not a new bound method per tick)
-        self._write_pwm_cb: Callable[[], None] = self._write_pwm
-        self._commit_log_cb: Callable[[], None] = self._commit_log
-        self._end_tick_cb: Callable[[], None] = self._end_tick
         self.reset()
 
     # ------------------------------------------------------------------------------ state
@@ -269,7 +273,10 @@ class FlightFirmware:
         self._flag_cycle = 0
         self.missed_ticks = 0
         self._isr_end = 0
-        self._script: deque[list] = deque()
+        # work segments [cycles, what happens when the segment ends (_END_*)]
+        self._script: deque[list[int]] = deque()
+        self._next_tick_late = 0  # the arguments of the pending _END_START_TICK
+        self._next_tick_sample: ImuSample | None = None
         # the TX line: each byte's stop-bit end (ns) and the byte, drained by run_until (a
         # list, not a bytearray: compiled, list.append is a primitive, bytearray.append a
         # generic method call costing ~30x more)
@@ -720,8 +727,20 @@ class FlightFirmware:
                 seg[0] = left
                 return False
             script.popleft()
-            if seg[1] is not None:
-                seg[1](*seg[2])
+            # a code, not a stored callable: a call through a stored bound method is a generic
+            # call compiled, these are direct native calls
+            what = seg[1]
+            if what == _END_WRITE_PWM:
+                self._write_pwm()
+            elif what == _END_COMMIT_LOG:
+                self._commit_log()
+            elif what == _END_TICK:
+                self._end_tick()
+            elif what == _END_START_TICK:
+                self._start_tick(self._next_tick_late, self._next_tick_sample, False)
+                self._next_tick_sample = None
+            elif what == _END_BOOT_DONE:
+                self._boot_done()
         return True
 
     def _idle_step(self, limit: int) -> bool:
@@ -763,11 +782,13 @@ class FlightFirmware:
             tail = rx.finalize_cycles if hasattr(rx, "finalize_cycles") else 0
             if visible < tail:
                 visible = tail
-            self._script.append([visible, self._start_tick, (late, samples[-1], False)])
+            self._next_tick_late = late
+            self._next_tick_sample = samples[-1]
+            self._script.append([visible, _END_START_TICK])
         else:
             self._idle_since = self.now
             if visible:
-                self._script.append([visible, None, ()])
+                self._script.append([visible, _END_NOTHING])
         return True
 
     def _boot_step(self, limit: int) -> bool:
@@ -783,9 +804,9 @@ class FlightFirmware:
             self.boot_cycles += cost
             self.meter.task = "boot"
             self.meter.charge_cycles(cost)
-            self._script.append([cost, None, ()])
+            self._script.append([cost, _END_NOTHING])
             if not self._boot_pending:
-                self._script.append([0, self._boot_done, ()])
+                self._script.append([0, _END_BOOT_DONE])
             return True
         if not self._service_until(limit, lambda: usart.tx_free() > 0):
             return False
@@ -917,10 +938,10 @@ class FlightFirmware:
         # and the timer-paced parse take time here
         imu_time = imu_cycles if timer else self._loop_cycles
         script = self._script
-        script.append([imu_time + ppm_cycles + checks_cycles + control_cycles, None, ()])
-        script.append([pwm_cycles, self._write_pwm_cb, ()])  # this tick's _cur_compare
-        script.append([log_cycles, self._commit_log_cb, ()])  # and _cur_record
-        script.append([0, self._end_tick_cb, ()])
+        script.append([imu_time + ppm_cycles + checks_cycles + control_cycles, _END_NOTHING])
+        script.append([pwm_cycles, _END_WRITE_PWM])  # this tick's _cur_compare
+        script.append([log_cycles, _END_COMMIT_LOG])  # and _cur_record
+        script.append([0, _END_TICK])
 
     def _write_pwm(self) -> None:
         """End of the tick's "pwm" segment: its four compare values go to the OCRs."""
