@@ -608,8 +608,12 @@ class FlightFirmware:
                 run0 = i
                 if k:
                     tx_b.extend(txr[:k])
-                    del txr[:k]
-                    del txt[:k]
+                    if k == len(txr):  # the usual case: a fresh list is cheaper than a del
+                        txr = usart.tx_ring = []
+                        txt = usart.tx_ring_times = []
+                    else:
+                        del txr[:k]
+                        del txt[:k]
                     k = 0
                 if done():
                     hit = True
@@ -620,8 +624,12 @@ class FlightFirmware:
             ring_times.extend(new_t)
         if k:
             tx_b.extend(txr[:k])
-            del txr[:k]
-            del txt[:k]
+            if k == len(txr):
+                usart.tx_ring = []
+                usart.tx_ring_times = []
+            else:
+                del txr[:k]
+                del txt[:k]
         if end >= 0:
             self.now = end
             self._isr_end = end
