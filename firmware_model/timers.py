@@ -219,42 +219,12 @@ class PwmOutputs:
             k += 1
         return out
 
-    def edges_all(self, t0_cycle: int, t1_cycle: int) -> list[list[tuple[int, int]]]:
-        """`edges(channel, t0, t1)` for the four channels in one call (same lists, same order),
-        with the per-period compare lookups done by bisection and the loop inlined."""
-        period = self.period_cycles
-        pre = self.prescaler
-        k0 = t0_cycle // period
-        bottom0 = k0 * period
-        k_end = -(-t1_cycle // period)  # periods k with k * period < t1
-        result = []
-        for hist, effs in zip(self.history, self._eff, strict=True):
-            i = bisect_right(effs, bottom0)
-            ocr = hist[i - 1][1] if i else 0
-            level = 1 if ocr == 255 or t0_cycle < bottom0 + (ocr + 1) * pre else 0
-            out = [(t0_cycle, level)]
-            n = len(effs)
-            for k in range(k0, k_end):
-                bottom = k * period
-                while i < n and effs[i] <= bottom:
-                    i += 1
-                ocr = hist[i - 1][1] if i else 0
-                if bottom > t0_cycle and level == 0:
-                    out.append((bottom, 1))
-                    level = 1
-                if ocr < 255:
-                    fall = bottom + (ocr + 1) * pre
-                    if t0_cycle < fall < t1_cycle and level == 1:
-                        out.append((fall, 0))
-                        level = 0
-            result.append(out)
-        return result
-
     def edge_times_all(self, t0_cycle: int, t1_cycle: int) -> tuple[list[int], list[list[int]]]:
-        """`edges_all(t0, t1)` as the wire carries it, in ns: (levels, times), per channel the
-        level at t0 and the entries' times (ns, floor of the cycle): the first is t0's, each
-        later one a change of level. The pin alternates, so a level per entry says nothing new;
-        plain ints spare the co-simulation a tuple per edge and a cycles-to-ns pass."""
+        """`edges(channel, t0, t1)` for the four channels as the wire carries them, in ns:
+        (levels, times), per channel the level at t0 and the entries' times (ns, floor of the
+        cycle): the first is t0's, each later one a change of level. The pin alternates, so a
+        level per entry says nothing new; plain ints spare the co-simulation a tuple per edge
+        and a cycles-to-ns pass."""
         period = self.period_cycles
         pre = self.prescaler
         num, den = self._ns_num, self._ns_den

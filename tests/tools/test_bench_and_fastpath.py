@@ -286,16 +286,14 @@ def test_esc_arithmetic_sees_pwm_commands_and_timeouts():
                                  st.integers(1, 40_000)), max_size=60),
        windows=st.lists(st.tuples(st.integers(0, 3_000_000), st.integers(0, 60_000)),
                         min_size=1, max_size=20))
-def test_edges_all_equals_edges_per_channel(writes, windows):
+def test_ocr_lookup_by_bisection_equals_a_scan_of_the_history(writes, windows):
     pwm = PwmOutputs(8_000_000)
     cycle = 0
     for ch, ocr, gap in writes:
         cycle += gap
         pwm.write(ch, ocr, cycle)
-    for t0, span in windows:
-        got = pwm.edges_all(t0, t0 + span)
-        assert got == [pwm.edges(ch, t0, t0 + span) for ch in range(4)]
-        for ch in range(4):  # the bisection lookup against a plain scan of the history
+    for t0, _span in windows:
+        for ch in range(4):
             ref = 0
             for eff, ocr in pwm.history[ch]:
                 if eff <= t0:
