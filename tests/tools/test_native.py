@@ -45,6 +45,8 @@ def _flight_digest(scenario: Path, native_on: bool) -> tuple[str, str]:
 
 
 def test_ci_runs_the_compiled_modules():
+    if os.environ.get("KAYLION_NATIVE") == "0":
+        pytest.skip("KAYLION_NATIVE=0: this run asked for the pure-Python sources")
     st = native.status()
     if os.environ.get("CI") != "true" and not st.built:
         pytest.skip(f"no native build here ({st.pure_reason}); `pip install -e .` builds it")
@@ -87,7 +89,8 @@ def test_a_stale_build_falls_back_to_source_with_a_warning(tmp_path):
     code = ("import tools.native as n; from pathlib import Path; "
             f"n._STATUS.clear(); n.MANIFEST = Path({str(fake)!r}); st = n.guard(); "
             "import firmware_model.pid as p; print(p.__file__); print(st.pure_reason)")
-    out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True,
+    env = {k: v for k, v in os.environ.items() if k != "KAYLION_NATIVE"}  # staleness, not a veto
+    out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, env=env, capture_output=True,
                          text=True, timeout=60)
     assert out.returncode == 0, out.stderr
     file_line, reason = out.stdout.strip().split("\n")
