@@ -105,7 +105,19 @@ class OptionalNativeBuild(build_ext):
                     pass
 
 
+# setup.py runs once per pip step; these only ask for the metadata, which the extensions do
+# not change, so mypyc's type check and C generation (about 15 s) run only for the build
+_METADATA_COMMANDS = frozenset({"egg_info", "dist_info"})
+
+
+def _metadata_only() -> bool:
+    commands = [arg for arg in sys.argv[1:] if not arg.startswith("-")]
+    return bool(commands) and commands[0] in _METADATA_COMMANDS
+
+
 def _extensions() -> list:
+    if _metadata_only():
+        return []
     if os.environ.get("KAYLION_NATIVE", "1") == "0":
         _write_manifest({}, "KAYLION_NATIVE=0 at install")
         return []
