@@ -42,11 +42,6 @@ _NS_PER_IMU_TICK: Final = 1_000_000_000 // IMU_RATE_HZ  # 1.25 ms exactly
 
 # draws per sample, in this order: attitude (yaw, pitch, roll), gyro, accel, mag, temp, pressure
 _DRAWS: Final = 14
-# Samples whose noise is drawn at once: one numpy call per 64 samples instead of one per sample
-# (a call costs as much as the rest of a sample). The values are those of per-sample draws
-# when nothing else draws from the generator in between; the flight's link faults do, so a
-# fault scenario's noise depends on this block size (still the same for a seed).
-NOISE_BLOCK_SAMPLES: Final = 64
 
 
 def _vec3(name: str, value: Sequence[float]) -> tuple[float, float, float]:
@@ -189,8 +184,6 @@ class Vn100Model:
         self._rng = rng
         self._history: deque[PlantState] = deque()
         self._next_k = 0
-        self._noise: list[float] = []
-        self._noise_i = 0
 
     def update(self, state: PlantState) -> list[Vn100Sample]:
         """Record `state` and return every sample now due (emission time <= state.time_ns)."""
@@ -255,26 +248,22 @@ class Vn100Model:
     def measure(self, truth: PlantState, measured_ns: int, emit_ns: int) -> Vn100Sample:
         """One sample of `truth` (noise drawn from the model's generator)."""
         cfg = self.config
-        i = self._noise_i
-        if i + _DRAWS > len(self._noise):
-            self._noise = self._rng.standard_normal(_DRAWS * NOISE_BLOCK_SAMPLES).tolist()
-            i = 0
-        self._noise_i = i + _DRAWS
-        n = self._noise
+        # one draw of _DRAWS per sample, as plain floats (same values, no numpy per channel)
+        n: list[float] = self._rng.standard_normal(_DRAWS).tolist()
         phi, theta, psi = truth.euler_rad
         att = cfg.attitude_noise_deg
-        yaw = math.degrees(psi) + att * n[i]
-        pitch = math.degrees(theta) + att * n[i + 1]
-        roll = math.degrees(phi) + att * n[i + 2]
+        yaw = math.degrees(psi) + att * n[0]
+        pitch = math.degrees(theta) + att * n[1]
+        roll = math.degrees(phi) + att * n[2]
         qw, qx, qy, qz = quaternion_from_euler(
             math.radians(roll), math.radians(pitch), math.radians(yaw)
         )
         p, q, r = truth.rates_rad_s
         gn = cfg.gyro_noise_rad_s
-        gx, gy, gz = p + gn * n[i + 3], q + gn * n[i + 4], r + gn * n[i + 5]
+        gx, gy, gz = p + gn * n[3], q + gn * n[4], r + gn * n[5]
         fx, fy, fz = truth.specific_force_m_s2
         an = cfg.accel_noise_m_s2
-        ax, ay, az = fx + an * n[i + 6], fy + an * n[i + 7], fz + an * n[i + 8]
+        ax, ay, az = fx + an * n[6], fy + an * n[7], fz + an * n[8]
         # earth field into body axes: R_n/b(q)^T e, R_n/b as plant.dynamics.rotation_from_quaternion
         tw, tx, ty, tz = truth.quaternion_wxyz
         ex, ey, ez = cfg.earth_field_ned_gauss
@@ -283,20 +272,20 @@ class Vn100Model:
             (1.0 - 2.0 * (ty * ty + tz * tz)) * ex
             + 2.0 * (tx * ty + tw * tz) * ey
             + 2.0 * (tx * tz - tw * ty) * ez
-        ) + mn * n[i + 9]
+        ) + mn * n[9]
         mag_y = (
             2.0 * (tx * ty - tw * tz) * ex
             + (1.0 - 2.0 * (tx * tx + tz * tz)) * ey
             + 2.0 * (ty * tz + tw * tx) * ez
-        ) + mn * n[i + 10]
+        ) + mn * n[10]
         mag_z = (
             2.0 * (tx * tz + tw * ty) * ex
             + 2.0 * (ty * tz - tw * tx) * ey
             + (1.0 - 2.0 * (tx * tx + ty * ty)) * ez
-        ) + mn * n[i + 11]
-        temp = cfg.temperature_c + cfg.temperature_noise_c * n[i + 12]
+        ) + mn * n[11]
+        temp = cfg.temperature_c + cfg.temperature_noise_c * n[12]
         altitude = cfg.ground_altitude_m - truth.position_m[2]
-        pres = pressure_kpa(altitude, cfg.ground_pressure_kpa) + cfg.pressure_noise_kpa * n[i + 13]
+        pres = pressure_kpa(altitude, cfg.ground_pressure_kpa) + cfg.pressure_noise_kpa * n[13]
         bgx, bgy, bgz = cfg.gyro_bias_rad_s
         bax, bay, baz = cfg.accel_bias_m_s2
         # positional, in field order: a frozen dataclass's keyword call costs a third more

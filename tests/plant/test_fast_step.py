@@ -20,7 +20,7 @@ from plant.battery import open_circuit_voltage_v
 from plant.dynamics import quaternion_from_euler, rotation_from_quaternion
 from plant.fastpath import FastPlantModel, make_fast_plant_derivative
 from plant.power import make_supply_solver
-from plant.sensors import NOISE_BLOCK_SAMPLES, Vn100Config, Vn100Model, pressure_kpa
+from plant.sensors import Vn100Config, Vn100Model, pressure_kpa
 from plant.simulator import Plant
 
 unit = st.floats(0.0, 1.0)
@@ -212,9 +212,7 @@ def test_measure_equals_the_numpy_formulation(params, euler, field, z, seed):
     after = rng.standard_normal()
     ref_rng = np.random.default_rng(seed)
     want = _numpy_measure(cfg, ref_rng, truth, 5_000_000, 6_000_000)
-    # the same draws: the sample's 14 first, then the rest of the model's noise block
-    ref_rng.standard_normal(14 * (NOISE_BLOCK_SAMPLES - 1))
-    assert ref_rng.standard_normal() == after
+    assert ref_rng.standard_normal() == after  # the same draws, so the shared stream goes on alike
     for name, value in want.items():
         np.testing.assert_allclose(getattr(got, name), value, rtol=1e-12, atol=1e-15, err_msg=name)
     for f in dataclasses.fields(got):  # plain Python numbers (no numpy scalars), as before

@@ -41,8 +41,8 @@ def test_deterministic_per_seed_and_seeds_differ(params):
 
 
 def test_noise_is_the_generator_stream_in_sample_order(params):
-    # drawn in blocks, but sample k still gets normals 14k .. 14k + 13 of the stream (here
-    # across several blocks): the gyro noise of sample k is gn * normal 14k + 3..5
+    # sample k gets normals 14k .. 14k + 13 of the generator's stream, in sample order (the
+    # flight's other users of the generator rely on it): its gyro noise is gn * 14k + 3..5
     states = _states(params, 1000)
     cfg = Vn100Config(rate_hz=200.0)
     samples = _run(Vn100Model(cfg, np.random.default_rng(3)), states)
