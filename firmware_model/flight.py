@@ -337,24 +337,15 @@ class FlightFirmware:
         self._rx_b.append(byte)
 
     def uart_rx_bytes(self, events: Iterable[tuple[int, int]]) -> None:
-        """Many uart_rx events, in time order."""
-        evs: list[tuple[int, int]] = events if isinstance(events, list) else list(events)
-        num, den = self._ns_num, self._ns_den
-        last = self._rx_t[-1] if len(self._rx_t) > self._rx_i else self._input_floor
-        times = []
+        """Many uart_rx events, in time order (`uart_rx_block` with the events as pairs)."""
+        times: list[int] = []
         data: list[int] = []
-        for t_ns, byte in evs:
-            cyc = ns_to_cycle_ceil(t_ns, num, den)
-            if cyc < last:
-                raise FirmwareInputError("uart_rx_bytes: times must not decrease or be in the "
-                                         "past")
+        for t_ns, byte in events:
             if not 0 <= byte <= 0xFF:
                 raise FirmwareInputError(f"uart_rx_bytes: byte must be 0..255, got {byte!r}")
-            last = cyc
-            times.append(cyc)
+            times.append(t_ns)
             data.append(byte)
-        self._rx_t.extend(times)
-        self._rx_b.extend(data)
+        self.uart_rx_block(times, bytes(data))
 
     def uart_rx_block(self, times_ns: list[int], data: bytes) -> None:
         """`uart_rx_bytes` with the events as two parallel sequences: each byte of `data` and

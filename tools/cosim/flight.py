@@ -40,7 +40,7 @@ import numpy as np
 
 import plant as plant_pkg
 from firmware_model.esc_attiny13a import Attiny13aEsc
-from firmware_model.flight import FlightFirmware
+from firmware_model.flight import FlightFirmware, ns_to_cycle_ceil
 from firmware_model.settings import FirmwareSettings
 from firmware_model.uart_sampling import ReceiverTiming, SenderBaud
 from firmware_model.usart import usart_setting_for
@@ -368,11 +368,8 @@ class Flight:
             if out.tx_times:
                 receive_block(out.tx_times, out.tx_data)
             ol_advance(t_end)
-            # first cycle at or after t_end, split at whole multiples of den (compiled, a
-            # product with a negative or a 2**30-sized factor leaves machine ints); the
-            # window's first cycle is the last window's end
-            q = t_end // den
-            c1 = q * num + ((t_end - q * den) * num + den - 1) // den
+            # the window's first cycle is the last window's end
+            c1 = ns_to_cycle_ceil(t_end, num, den)
             levels, toggles = (pwm.edge_times_all(pin_cycle, c1) if pin_times is None
                                else pin_times(pin_cycle, c1))
             pin_cycle = c1

@@ -56,8 +56,9 @@ class ImuLink:
 
     def __init__(self, scenario: Scenario, fmt: str, vn_baud: int, rx: ReceiverTiming,
                  rng: np.random.Generator, *, fast: bool = True) -> None:
-        """`fast` selects the precompiled packet encoder and the batched byte schedule for
-        packets no fault touches (same bytes and times as `fast=False`, the reference)."""
+        """`fast` selects the precompiled packet encoder and `packet_for`'s batched byte
+        schedule for packets no fault touches (same bytes and times as `fast=False`, the
+        reference, which sends every byte through `bytes_for`)."""
         self.scenario = scenario
         self.fmt = fmt
         self.sender = SenderBaud(vn_baud)
@@ -140,21 +141,6 @@ class ImuLink:
         corrupt = [f.rate for f in self._corruption if f.active(t_s)]
         lose = [f.rate for f in self._loss if f.active(t_s)]
         offsets = self._offsets(len(frame))
-        n = len(frame)
-        if self.fast and not corrupt and not lose and self._misread is None:
-            # nothing draws from the generator or changes a byte: one pass, late bytes aside
-            c.bytes_sent += n
-            self._busy_until = start + offsets[n - 1]
-            if start + offsets[0] >= floor_ns:
-                return [(start + offsets[i], frame[i]) for i in range(n)]
-            out = []
-            for off, byte in zip(offsets, frame, strict=False):
-                t = start + off
-                if t < floor_ns:
-                    c.late_bytes += 1
-                    t = floor_ns
-                out.append((t, byte))
-            return out
         out = []
         for i, byte in enumerate(frame):
             t = start + offsets[i]
