@@ -8,7 +8,9 @@ link, motor failures and disturbances on the airframe; the ground station's posi
 The vehicle is a build drawn from the vehicle file's `[imperfections]` spreads (with the
 scenario's overrides; plant/imperfections.py) from the flight's seed: its motors, CG and ground
 effect go to the plant, its VN-100's mounting, errors and vibration to the sensor model, each
-ESC's clock to its ATtiny13A; `ideal=True` (or a scenario's `[imperfections] ideal = true`)
+ESC's clock to its ATtiny13A; `firmware_path` flies a firmware settings file in place of the
+packaged one (`kaylion fly --firmware`, the files `kaylion tune` writes); `sticks` replaces the
+scenario's stick program (`kaylion fly --replay-inputs`); `ideal=True` (or a scenario's `[imperfections] ideal = true`)
 flies the chapter's symmetric vehicle. `esc_of_pin` wires the AVR's PWM pins to other ESCs (a
 harness wired wrong). hil_bridge/kaylion.py wires them; hil_bridge/loop.py flies them in steps
 of `plant_dt_ns` (5 ms by default). Everything random
@@ -101,9 +103,9 @@ def sensor_config(scenario: Scenario, settings: FirmwareSettings) -> Vn100Config
         raise ScenarioError(f"{scenario.source}: sensor: {err}") from err
 
 
-def firmware_settings(scenario: Scenario) -> FirmwareSettings:
-    """The packaged firmware settings with the scenario's overrides."""
-    base = FirmwareSettings.load()
+def firmware_settings(scenario: Scenario, path: str | None = None) -> FirmwareSettings:
+    """The firmware settings (`path`, None: the packaged ones) with the scenario's overrides."""
+    base = FirmwareSettings.load(path)
     if not scenario.firmware:
         return base
     try:
@@ -197,14 +199,16 @@ class Flight:
                  plant_dt_ns: int = NS_PER_S // DEFAULT_PLANT_RATE_HZ,
                  vehicle_path: str | None = None, sd_timing: SdTiming | None = None,
                  clock: ComponentClock | None = None, batch_isrs: bool = True,
-                 ideal: bool = False, esc_of_pin: tuple[int, ...] = (1, 2, 3, 4)) -> None:
+                 ideal: bool = False, esc_of_pin: tuple[int, ...] = (1, 2, 3, 4),
+                 firmware_path: str | None = None,
+                 sticks: Callable[[int], list[float]] | None = None) -> None:
         self.scenario = scenario
         self.seed = scenario.seed if seed is None else seed
         self.duration_ns = int(round((duration_s or scenario.duration_s) * NS_PER_S))
         self.dt_ns = plant_dt_ns
         self.clock = clock
         self.params = plant_pkg.load_vehicle(vehicle_path)
-        self.settings = s = firmware_settings(scenario)
+        self.settings = s = firmware_settings(scenario, firmware_path)
         self.build = b = vehicle_build(scenario, self.params, self.seed, ideal)
         self.rng = np.random.default_rng(self.seed)
         self.plant = Plant(self.params, dt_s=plant_dt_ns * 1e-9, soc0=scenario.battery_soc,
@@ -229,7 +233,8 @@ class Flight:
             cpu_tx_baud=tx_baud,
             escs=[Attiny13aEsc(f_cpu_hz=b.esc_f_cpu_hz(i)) for i in range(4)],
             openlog=self.openlog,
-            sticks=stick_program(scenario), channel_order=channel_order(s),
+            sticks=sticks if sticks is not None else stick_program(scenario),
+            channel_order=channel_order(s),
             ppm_format=ppm.PpmFormat(channels=s.ppm_channels), step_ns=plant_dt_ns,
             truth_every_ns=NS_PER_S // TRUTH_RATE_HZ,
             height_hold=height_hold(scenario, self.params),

@@ -59,5 +59,7 @@ def write_outputs(out: Path, result: FlightResult, budget: dict[str, Any]) -> No
         w = csv.writer(fh)
         n = len(result.sticks[0]) if result.sticks else len(STICK_COLUMNS)
         w.writerow(STICK_COLUMNS[:n])
-        w.writerows([f"{row[0]:.6f}", *(int(v) for v in row[1:])] for row in result.sticks)
+        # as the receiver turns them into PPM: to the nearest microsecond (hil_bridge/radio.py)
+        w.writerows([f"{row[0]:.6f}", *(int(round(v)) for v in row[1:])]
+                    for row in result.sticks)
     (out / "budget.json").write_text(json.dumps(budget, indent=2, sort_keys=True) + "\n")

@@ -10,11 +10,19 @@ one row per frame), DIR/budget.json (the firmware's cycle, UART and SRAM budget 
 plus what was dropped where) and DIR/openlog_eeprom.bin (the emulated OpenLog's EEPROM, so a
 second flight onto the same card continues its file numbering and settings, as the real one
 does). A short summary goes to stdout, a progress bar to stderr on a terminal.
+
+`--firmware FILE` flies a firmware settings file (the format of the packaged
+firmware_model/kaylion_firmware.toml; `kaylion tune zn` writes one) in place of the packaged
+settings. `--replay-inputs REC` flies the stick inputs recorded in REC (a flight folder's
+sticks.csv, or a card's logged sticks: tools/replay_inputs.py) in place of the scenario's
+sticks and its ground station; the scenario still gives the duration, seed, disturbances and
+faults. `kaylion compare` then compares the two flights.
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import sys
 import time
 from pathlib import Path
@@ -56,6 +64,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                    help="fly the chapter's ideal, symmetric vehicle (no imperfections)")
     p.add_argument("--plant-rate", type=int, default=DEFAULT_PLANT_RATE_HZ,
                    help=f"plant integration rate in Hz (default {DEFAULT_PLANT_RATE_HZ})")
+    p.add_argument("--firmware", default=None, metavar="FILE",
+                   help="firmware settings TOML (default: the packaged kaylion_firmware.toml)")
+    p.add_argument("--replay-inputs", default=None, metavar="REC",
+                   help="fly the sticks recorded in REC (a flight folder, its sticks.csv, or a "
+                   "card) instead of the scenario's sticks and ground station")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=run)
 
@@ -74,11 +87,19 @@ def run(args: argparse.Namespace) -> int:
         raise UsageError(f"--out {out}: exists and is not a folder")
     if (out / "sd").exists() and not (out / "sd").is_dir():
         raise InputFileError(f"{out / 'sd'}: exists and is not a folder (the card goes there)")
+    sticks = None
+    if args.replay_inputs is not None:
+        from tools.flight import firmware_settings
+        from tools.replay_inputs import replay_program
+
+        sticks = replay_program(args.replay_inputs, firmware_settings(scenario, args.firmware))
+        scenario = dataclasses.replace(scenario, sticks=(), pilot=None)
     card = read_card(out / "sd")
     eeprom = read_eeprom(out / EEPROM_FILE)
     flight = Flight(scenario, seed=args.seed, duration_s=args.duration, card=card,
                     openlog_eeprom=eeprom, plant_dt_ns=1_000_000_000 // args.plant_rate,
-                    vehicle_path=args.vehicle, ideal=args.ideal)
+                    vehicle_path=args.vehicle, ideal=args.ideal, firmware_path=args.firmware,
+                    sticks=sticks)
     progress = None if args.no_progress or not sys.stderr.isatty() else _Progress(sys.stderr)
     started = time.perf_counter()
     result = flight.run(progress=progress)
