@@ -19,6 +19,9 @@ SUBCOMMAND_MODULES = (
     "tools.results_cmd",
     "tools.log_cmd",
     "tools.hil_cmd",
+    "tools.identify_cmd",
+    "tools.compare_cmd",
+    "tools.sweep_cmd",
 )
 
 EXIT_USER_ERROR = 2
@@ -33,10 +36,12 @@ def user_errors() -> tuple[type[BaseException], ...]:
     from protocols import ProtocolError
     from tools.card import LogToolError
     from tools.errors import InputFileError, UsageError
+    from tools.identify import IdentifyError
     from tools.scenario import ScenarioError
+    from tools.sweep_spec import SweepError
 
     return (PlantError, ProtocolError, FirmwareModelError, BridgeError, ScenarioError,
-            LogToolError, UsageError, InputFileError, OSError)
+            LogToolError, UsageError, InputFileError, IdentifyError, SweepError, OSError)
 
 
 def build_parser() -> argparse.ArgumentParser:

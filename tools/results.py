@@ -73,8 +73,19 @@ def _trim_deg(tr: dict[str, np.ndarray], t_s: float) -> tuple[float, float]:
 def kick_settling(result: FlightResult) -> tuple[float | None, float]:
     """(settling time s or None, peak tilt deg from the trim) of the flight's first moment
     kick (module docstring, (a))."""
+    settling = disturbance_settling(result, ("kick",))
+    if settling is None:
+        raise ValueError(f"{result.scenario.name}: no kick to settle from")
+    return settling
+
+
+def disturbance_settling(result: FlightResult, kinds: tuple[str, ...] = ("kick", "gust")
+                         ) -> tuple[float | None, float] | None:
+    """`kick_settling` for the flight's first disturbance of `kinds`; None without one."""
     tr = truth_array(result.truth, result.truth_columns)
-    kick = next(d for d in result.scenario.disturbances if d.kind == "kick")
+    kick = next((d for d in result.scenario.disturbances if d.kind in kinds), None)
+    if kick is None:
+        return None
     trim = _trim_deg(tr, kick.start_s)
     pilot = result.scenario.pilot
     # the hover ends where the pilot's altitude schedule starts down to the floor

@@ -232,6 +232,13 @@ def load_scenario(name_or_path: str | None = None) -> Scenario:
     A name is looked up among the built-ins only; a path must end in `.toml` or contain a
     directory separator, so a file name is never guessed.
     """
+    text, source, default_name = scenario_source(name_or_path)
+    return parse_scenario(text, source, default_name=default_name)
+
+
+def scenario_source(name_or_path: str | None = None) -> tuple[str, str, str]:
+    """(TOML text, the name errors give it, its default name) of a built-in scenario or a
+    scenario file, found as `load_scenario` finds it."""
     name_or_path = name_or_path or "hover"
     looks_like_path = name_or_path.endswith(".toml") or "/" in name_or_path
     if not looks_like_path:
@@ -239,8 +246,7 @@ def load_scenario(name_or_path: str | None = None) -> Scenario:
         if not entry.is_file():
             known = ", ".join(builtin_scenarios())
             raise ScenarioError(f"no built-in scenario named {name_or_path!r} (known: {known})")
-        return parse_scenario(entry.read_text(encoding="utf-8"), f"<built-in {name_or_path}>",
-                              default_name=name_or_path)
+        return entry.read_text(encoding="utf-8"), f"<built-in {name_or_path}>", name_or_path
     path = Path(name_or_path)
     try:
         text = path.read_text(encoding="utf-8")
@@ -248,7 +254,7 @@ def load_scenario(name_or_path: str | None = None) -> Scenario:
         raise ScenarioError(f"{path}: cannot read scenario: {err.strerror or err}") from err
     except UnicodeDecodeError as err:
         raise ScenarioError(f"{path}: not UTF-8 text: {err.reason}") from err
-    return parse_scenario(text, str(path), default_name=path.stem)
+    return text, str(path), path.stem
 
 
 class _Reader:
