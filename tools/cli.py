@@ -19,6 +19,7 @@ SUBCOMMAND_MODULES = (
     "tools.results_cmd",
     "tools.log_cmd",
     "tools.hil_cmd",
+    "tools.tune_cmd",
     "tools.identify_cmd",
     "tools.compare_cmd",
     "tools.sweep_cmd",
