@@ -1,6 +1,8 @@
 """`kaylion bench`: how fast the emulated flight runs, and where the wall time goes
 (tools/bench.py: what is flown and measured); with `--hil`, how well the real-time loop keeps
-time against the virtual board (tools/bench_hil.py: jitter, latency, CPU)."""
+time against the virtual board (tools/bench_hil.py: jitter, latency, CPU); with `--sweep`, how
+many vehicle-seconds `kaylion sweep` flies per wall-second on 1 and 2 workers
+(tools/sweep_bench.py)."""
 
 from __future__ import annotations
 
@@ -26,6 +28,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--hil", action="store_true",
                    help="measure the real-time loop instead: the PC side against "
                    "`kaylion board --pty` (send jitter, latency, CPU)")
+    p.add_argument("--sweep", action="store_true",
+                   help="measure `kaylion sweep` instead: vehicle-seconds per wall-second "
+                   "with 1 and 2 workers and the scaling efficiency")
+    p.add_argument("--flights", type=int, default=8, help="with --sweep: flights per run")
     p.add_argument("--plant-rate", type=int, default=DEFAULT_PLANT_RATE_HZ,
                    help=f"plant integration rate in Hz (default {DEFAULT_PLANT_RATE_HZ})")
     p.add_argument("--repeat", type=int, default=1, help="runs of each kind, the best is kept")
@@ -36,6 +42,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     if args.hil:
         return run_hil_bench(args)
+    if args.sweep:
+        return run_sweep_bench(args)
     if args.seconds is None:
         args.seconds = 60.0
     if not 0.01 <= args.seconds <= 24 * 3600:
@@ -66,3 +74,15 @@ def run_hil_bench(args: argparse.Namespace) -> int:
         raise UsageError(f"--seconds: with --hil, 2..3600 s of wall time, got {seconds}")
     report = bench_hil(seconds, args.scenario or BENCH_SCENARIO)
     return _print(report, format_hil_report, args.json)
+
+
+def run_sweep_bench(args: argparse.Namespace) -> int:
+    from tools.sweep_bench import bench_sweep, format_sweep_report
+
+    seconds = 30.0 if args.seconds is None else args.seconds
+    if not 1.0 <= seconds <= 3600:
+        raise UsageError(f"--seconds: with --sweep, 1..3600 s per flight, got {seconds}")
+    if not 2 <= args.flights <= 1000:
+        raise UsageError(f"--flights: must be 2..1000, got {args.flights}")
+    report = bench_sweep(args.flights, seconds)
+    return _print(report, format_sweep_report, args.json)

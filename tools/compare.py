@@ -18,7 +18,9 @@ A constant recorded channel has no variance: its VAF is 100 when the simulated o
 None otherwise, its correlation and delay None. With a chirp on one stick (`chirp_response`),
 the frequency response of an output to it is estimated for each flight from Welch cross-spectra
 (tools/outcome.py `frequency_response`, scipy.signal) over the span where the stick moves, with
-the -3 dB bandwidth (`bandwidth_hz`).
+the -3 dB bandwidth (`bandwidth_hz`). The span is found from the recorded stick (first to last
+time it is 2 us off its median), so give it (`window`) when the stick moves for other reasons
+too (arming on the rudder, the ground station's position hold on aileron and elevator).
 """
 
 from __future__ import annotations
@@ -165,20 +167,25 @@ def chirp_window(t: np.ndarray, u: np.ndarray) -> tuple[float, float] | None:
 
 def chirp_response(recorded: dict[str, np.ndarray], simulated: dict[str, np.ndarray],
                    stick: str, output: str | None = None, f_lo_hz: float = 0.2,
-                   f_hi_hz: float = 4.0, segment_s: float = 5.0) -> ChirpResponse:
+                   f_hi_hz: float = 4.0, segment_s: float = 5.0,
+                   window: tuple[float, float] | None = None) -> ChirpResponse:
     """The frequency response of `output` (default CHIRP_OUTPUTS[stick]) to the stick `stick`
-    in each flight, over the recorded flight's chirp window; LogToolError when that stick does
-    not move in the recorded flight."""
+    in each flight, over `window` (s; None: where the stick moves in the recorded flight,
+    `chirp_window`); LogToolError when that stick does not move there."""
     rec, sim = _derived(recorded), _derived(simulated)
     output = output or CHIRP_OUTPUTS.get(stick)
     for name in (stick, output):
         if name is None or name not in rec or name not in sim:
             raise LogToolError(f"--chirp: no {name!r} channel in both logs")
-    window = chirp_window(rec["t"], rec[stick])
+    if window is None:
+        window = chirp_window(rec["t"], rec[stick])
     if window is None:
         raise LogToolError(f"--chirp: the {stick} stick does not move in the recorded flight")
     t = _common_times(rec, sim)
     t = t[(t >= window[0]) & (t <= window[1])]
+    if len(t) < 20:
+        raise LogToolError(f"--chirp: {len(t)} records in the window {window[0]:g}-"
+                           f"{window[1]:g} s; too few for a frequency response")
     dt = float(np.median(np.diff(t)))
     segment = min(segment_s, (t[-1] - t[0]) / 2.0)
     responses = []

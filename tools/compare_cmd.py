@@ -5,7 +5,7 @@ bandwidth of both).
 
 LOG_OR_DIR is the recorded flight: a card folder (a real OpenLog's) or a flight folder holding
 sd/; SIM_DIR the emulated flight, usually `kaylion fly --replay-inputs LOG_OR_DIR --out SIM_DIR`.
-`--plot` writes the overlay of every channel (and `--bode` the chirp's Bode plot), which need
+A chirp's span is where its stick moves in the recorded flight, or `--window T0:T1`. `--plot` writes the overlay of every channel (and `--bode` the chirp's Bode plot), which need
 the plot extra (matplotlib).
 """
 
@@ -18,6 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from tools.compare import chirp_response, compare_series, format_fits
+from tools.errors import UsageError
 from tools.log_series import card_series
 
 
@@ -31,6 +32,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--chirp", default=None, metavar="STICK[:OUTPUT]",
                    help="estimate the frequency response to a chirp on STICK (ail, ele, rud, "
                    "thr), of OUTPUT (default roll, pitch, r, m_mean)")
+    p.add_argument("--window", default=None, metavar="T0:T1",
+                   help="with --chirp: the chirp's span in s (default: where the stick moves)")
     p.add_argument("--bode", type=Path, default=None, help="with --chirp: write the Bode plot")
     p.add_argument("--json", action="store_true", help="print the report as JSON")
     p.set_defaults(func=run)
@@ -46,7 +49,8 @@ def run(args: argparse.Namespace) -> int:
     chirp = None
     if args.chirp:
         stick, _, output = args.chirp.partition(":")
-        chirp = chirp_response(recorded, simulated, stick, output or None)
+        chirp = chirp_response(recorded, simulated, stick, output or None,
+                               window=_window(args.window))
         report["chirp"] = chirp.summary()
     if args.plot is not None:
         _overlay(args.plot, t, pairs, fits)
@@ -74,6 +78,18 @@ def run(args: argparse.Namespace) -> int:
         if key in report:
             print(f"wrote {report[key]}")
     return 0
+
+
+def _window(text: str | None) -> tuple[float, float] | None:
+    if text is None:
+        return None
+    try:
+        t0, t1 = (float(v) for v in text.split(":"))
+    except ValueError:
+        raise UsageError(f"--window: expected T0:T1 in seconds, got {text!r}") from None
+    if not t0 < t1:
+        raise UsageError(f"--window: T0 must be before T1, got {text!r}")
+    return t0, t1
 
 
 def _overlay(out: Path, t: np.ndarray, pairs: dict, fits: list) -> None:
