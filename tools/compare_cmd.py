@@ -106,11 +106,15 @@ def _overlay(out: Path, t: np.ndarray, pairs: dict, fits: list) -> None:
 def _bode(out: Path, chirp) -> None:
     from tools import plots as pl
 
+    rec = chirp.recorded
+    band = (rec.f_hz >= chirp.f_lo_hz) & (rec.f_hz <= 2 * chirp.f_lo_hz)
+    ref = float(np.mean(rec.gain[band])) if band.any() else 1.0
     curves = []
-    for label, fr in (("recorded", chirp.recorded), ("simulated", chirp.simulated)):
+    for label, fr in (("recorded", rec), ("simulated", chirp.simulated)):
         keep = (fr.f_hz >= chirp.f_lo_hz) & (fr.f_hz <= chirp.f_hi_hz)
         with np.errstate(divide="ignore"):
-            curves.append(pl.BodeCurve(label, fr.f_hz[keep], 20 * np.log10(fr.gain[keep]),
+            curves.append(pl.BodeCurve(label, fr.f_hz[keep], 20 * np.log10(fr.gain[keep] / ref),
                                        fr.phase_deg[keep]))
-    pl.plot_bode(curves, out, title=f"{chirp.output} per {chirp.input}",
+    pl.plot_bode(curves, out, title=f"{chirp.output} per {chirp.input} (0 dB: the recorded "
+                 f"gain over {chirp.f_lo_hz:g}-{2 * chirp.f_lo_hz:g} Hz, {ref:.4g})",
                  magnitude_lines_db=(-3.0,))

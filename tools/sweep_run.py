@@ -75,9 +75,9 @@ def fly_task(task: FlightTask) -> dict[str, Any]:
 
     flight = Flight(load_scenario(task.scenario), vehicle_path=task.vehicle,
                     firmware_path=task.firmware, ideal=task.ideal)
-    started = time.perf_counter()
+    started, cpu = time.perf_counter(), time.process_time()
     result = flight.run()
-    wall = time.perf_counter() - started
+    wall, cpu = time.perf_counter() - started, time.process_time() - cpu
     seconds = flight.duration_ns / 1e9
     report = flight_report(result, seconds)
     tr = truth_array(result.truth, result.truth_columns)
@@ -101,16 +101,21 @@ def fly_task(task: FlightTask) -> dict[str, Any]:
         "simulated_s": seconds,
         "card_sha256": card_digest(result.card),
         "_wall_s": wall,
+        "_cpu_s": cpu,
     }
 
 
 def run_tasks(tasks: Sequence[FlightTask], workers: int = 1, scheduler: str | None = None,
-              progress: Callable[[int, int], None] | None = None) -> list[dict[str, Any]]:
-    """Fly every task on a Dask client (module docstring); rows in task order."""
+              progress: Callable[[int, int], None] | None = None,
+              timings: dict[str, float] | None = None) -> list[dict[str, Any]]:
+    """Fly every task on a Dask client (module docstring); rows in task order. `timings`, when
+    given, gets the wall seconds of the cluster's start (`start_s`), of the flights from the
+    first handed over to the last row back (`flying_s`) and of the close (`close_s`)."""
     import logging
 
     from distributed import Client, LocalCluster, as_completed
 
+    clock = {"t0": time.perf_counter()}
     cluster = None
     if scheduler is None:
         cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
@@ -119,14 +124,21 @@ def run_tasks(tasks: Sequence[FlightTask], workers: int = 1, scheduler: str | No
     else:
         client = Client(scheduler, timeout=10)
     try:
+        client.wait_for_workers(1, timeout=60)
+        clock["submit"] = time.perf_counter()
         futures = client.map(fly_task, list(tasks), pure=False)
         rows = []
         for done, future in enumerate(as_completed(futures), start=1):
             rows.append(future.result())
             if progress is not None:
                 progress(done, len(futures))
+        clock["done"] = time.perf_counter()
     finally:
         client.close()
         if cluster is not None:
             cluster.close()
+    if timings is not None:
+        timings.update(start_s=clock["submit"] - clock["t0"],
+                       flying_s=clock["done"] - clock["submit"],
+                       close_s=time.perf_counter() - clock["done"])
     return sorted(rows, key=lambda r: r["index"])
