@@ -23,7 +23,7 @@ from pathlib import Path
 from typing import Any
 
 from tools.errors import UsageError
-from tools.sweep_run import ROW_FIGURES, FlightTask, run_tasks
+from tools.sweep_run import ROW_FIGURES, FlightTask, require_sweep_extra, run_tasks
 from tools.sweep_spec import SweepSpec, expand, load_spec, write_flight_files
 
 __all__ = ["register", "sweep", "table_columns"]
@@ -80,6 +80,7 @@ def sweep(spec: SweepSpec, out: Path, workers: int = 2, scheduler: str | None = 
         commands[f.index] = _fly_command(scenario, vehicle_path, spec.firmware, spec.ideal)
     bar = None
     if progress:
+        require_sweep_extra("tqdm")
         from tqdm import tqdm
 
         bar = tqdm(total=len(tasks), unit="flight", file=sys.stderr, desc="sweep")
@@ -114,6 +115,7 @@ def sweep(spec: SweepSpec, out: Path, workers: int = 2, scheduler: str | None = 
 
 def write_table(rows: list[dict[str, Any]], columns: list[str], out: Path) -> tuple[Path, Path]:
     """results.csv and results.parquet in `out`."""
+    require_sweep_extra("pyarrow")
     import pyarrow as pa
     import pyarrow.parquet as pq
 
@@ -174,6 +176,7 @@ def run(args: argparse.Namespace) -> int:
     if out.exists() and not out.is_dir():
         raise UsageError(f"--out {out}: exists and is not a folder")
     spec = load_spec(args.spec)
+    require_sweep_extra("distributed", "pyarrow")
     out.mkdir(parents=True, exist_ok=True)
     rows, report = sweep(spec, out, args.workers, args.scheduler,
                          progress=not args.no_progress and sys.stderr.isatty())

@@ -27,7 +27,8 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["FlightTask", "fly_task", "run_tasks", "ROW_FIGURES", "card_digest"]
+__all__ = ["FlightTask", "fly_task", "run_tasks", "ROW_FIGURES", "card_digest",
+           "require_sweep_extra"]
 
 ROW_FIGURES = ("crash", "crash_t_s", "max_tilt_deg", "settle_s", "height_error_m",
                "records_lost", "overruns", "budget_margin_pct", "simulated_s", "card_sha256")
@@ -40,6 +41,17 @@ class FlightTask:
     vehicle: str | None
     firmware: str | None
     ideal: bool
+
+
+def require_sweep_extra(*modules: str) -> None:
+    """SweepError naming the install command when a module of the `sweep` extra is missing."""
+    import importlib.util
+
+    from tools.sweep_spec import SweepError
+
+    missing = [m for m in modules if importlib.util.find_spec(m) is None]
+    if missing:
+        raise SweepError(f"kaylion sweep needs {', '.join(missing)}: pip install -e '.[sweep]'")
 
 
 def card_digest(card: dict[str, bytes]) -> str:
@@ -113,6 +125,7 @@ def run_tasks(tasks: Sequence[FlightTask], workers: int = 1, scheduler: str | No
     first handed over to the last row back (`flying_s`) and of the close (`close_s`)."""
     import logging
 
+    require_sweep_extra("distributed")
     from distributed import Client, LocalCluster, as_completed
 
     clock = {"t0": time.perf_counter()}

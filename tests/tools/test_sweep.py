@@ -136,6 +136,6 @@ def test_bad_spec_is_one_line(tmp_path, capsys, text, needle):
     assert err.count("\n") == 1 and "Traceback" not in err
 
 
-def test_missing_spec_and_a_bad_scheduler_are_one_line(tmp_path, capsys):
+def test_a_missing_spec_is_one_line(tmp_path, capsys):
     assert main(["sweep", str(tmp_path / "none.toml"), "--out", str(tmp_path / "o")]) == 2
     assert "none.toml" in capsys.readouterr().err
