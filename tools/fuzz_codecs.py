@@ -1,15 +1,29 @@
 """Fuzz every protocol decoder and framer for a bounded time: only ProtocolError may escape.
 
-    python -m tools.fuzz_codecs --seconds 60 [--seed N] [--target NAME ...]
+    python -m tools.fuzz_codecs --seconds 60 [--seed N] [--target NAME ...] [--mode M]
+    python -m tools.fuzz_codecs --seconds 60 --coverage      # branch coverage per module
     python -m tools.fuzz_codecs --engine atheris --target vn100.framer -- -max_total_time=60
 
-The default engine is a seeded mutational fuzzer: each round picks a target, takes an input from
-its corpus (valid frames made by the encoders, plus whatever earlier rounds produced), mutates it
-(bit flips, byte inserts and deletes, splices with another input, truncation, pure random
-garbage, stray sync bytes) and calls the target. A ProtocolError is the declared outcome for bad
-input; anything else is a bug, printed with the input that caused it. The run ends after the
-given seconds and prints, per target, the inputs tried and the declared errors seen; the exit
-code is 1 if any target failed.
+The default engine is a seeded mutational fuzzer. Each round picks a target and makes one
+input in one of two ways (`--mode mixed`, the default, takes the first two rounds in three):
+- structure-aware (tools/fuzz_frames.py): a valid frame of the target's format with its fields
+  mutated (masks, lengths, NaN, infinities, subnormals, edge integers, every register number,
+  empty and overlong ASCII fields) and its CRC-16 or XOR recomputed, so the decoder's body
+  behind the checksum runs;
+- garbage: an input from the corpus (valid frames made by the encoders, plus whatever earlier
+  rounds produced), mutated (bit flips, byte inserts and deletes, splices with another input,
+  truncation, pure random garbage, stray sync bytes).
+`--mode structure` or `--mode garbage` uses one way only (garbage is the fuzzer before the
+structure-aware inputs, for comparison). A ProtocolError is the declared outcome for bad input;
+anything else is a bug, printed with the input that caused it. The run ends after the given
+seconds (or `--inputs N` per target) and prints, per target, the inputs tried, the share
+that got past the format's checksum ("-" for a format without one), the share that decoded
+to something, the declared errors, and the undeclared ones; the exit code is 1 if any target
+failed.
+
+`--coverage` measures branch coverage of each decoder module with coverage.py
+(tools/fuzz_coverage.py). coverage.py traces Python only, so the run must use the pure sources:
+the tool re-runs itself with KAYLION_NATIVE=0 (tools/native.py), whatever the build.
 
 `--engine atheris` hands one target to atheris (the coverage-guided libFuzzer engine for Python;
 `pip install atheris`), passing the arguments after `--` to libFuzzer.
@@ -18,7 +32,9 @@ code is 1 if any target failed.
 from __future__ import annotations
 
 import argparse
+import os
 import random
+import subprocess
 import sys
 import time
 from collections.abc import Callable
@@ -30,6 +46,9 @@ import protocols.pctx as pctx
 import protocols.ppm as ppm
 import protocols.vn100 as vn100
 from protocols import ProtocolError
+from tools.fuzz_frames import SHAPES
+
+MODES = ("mixed", "structure", "garbage")
 
 Target = Callable[[bytes], object]
 
@@ -70,6 +89,16 @@ class TargetStats:
     tried: int = 0
     declared_errors: int = 0
     failures: list[tuple[bytes, str]] = field(default_factory=list)
+    structured: int = 0  # inputs made structure-aware
+    checked: int = 0  # inputs of a format with a checksum (all of them, or none)
+    past_checksum: int = 0  # inputs that got past it (tools/fuzz_frames.py `Shape`)
+    decoded: int = 0  # inputs the target decoded to something
+    first_failure: int | None = None  # the number of the input (1-based) that failed first
+
+    @property
+    def past_share(self) -> float | None:
+        """Share of inputs past the checksum; None for a format without one."""
+        return self.past_checksum / self.checked if self.checked else None
 
 
 def mutate(rng: random.Random, data: bytes, corpus: list[bytes]) -> bytes:
@@ -103,27 +132,61 @@ def mutate(rng: random.Random, data: bytes, corpus: list[bytes]) -> bytes:
     return bytes(buf[:4096])
 
 
-def run_mutational(targets: dict[str, Target], seconds: float, seed: int) -> dict[str, TargetStats]:
+def run_mutational(targets: dict[str, Target], seconds: float, seed: int, *,
+                   mode: str = "mixed", max_inputs: int | None = None,
+                   progress: Callable[[dict[str, TargetStats]], None] | None = None,
+                   progress_every_s: float = 600.0) -> dict[str, TargetStats]:
+    """Fuzz `targets` for `seconds` (or until each has had `max_inputs`); stats per target.
+    `progress(stats)` is called every `progress_every_s` of the run (a long run's figures so
+    far, should it be stopped)."""
+    if mode not in MODES:
+        raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
     rng = random.Random(seed)
     corpus = seed_corpus()
     stats = {name: TargetStats() for name in targets}
     names = sorted(targets)
-    deadline = time.monotonic() + seconds
-    while time.monotonic() < deadline:
+    now = time.monotonic()
+    deadline = now + seconds
+    next_progress = now + progress_every_s
+    while names and (now := time.monotonic()) < deadline:
+        if progress is not None and now >= next_progress:
+            progress(stats)
+            next_progress = now + progress_every_s
         for _ in range(64):  # check the clock every 64 inputs
             name = rng.choice(names)
-            data = mutate(rng, rng.choice(corpus), corpus)
             st = stats[name]
+            shape = SHAPES.get(name)
+            structured = shape is not None and (
+                mode == "structure" or mode == "mixed" and rng.random() < 2 / 3)
+            if structured:
+                data = shape.make(rng)
+                st.structured += 1
+            else:
+                data = mutate(rng, rng.choice(corpus), corpus)
             st.tried += 1
+            result = None
             try:
-                targets[name](data)
+                result = targets[name](data)
             except ProtocolError:
                 st.declared_errors += 1
             except Exception as err:  # noqa: BLE001 - anything undeclared is the finding
+                if st.first_failure is None:
+                    st.first_failure = st.tried
                 if len(st.failures) < 5:
                     st.failures.append((data, f"{type(err).__name__}: {err}"))
+            else:
+                if shape is not None and shape.decoded(result):
+                    st.decoded += 1
+            if shape is not None and shape.checksum_ok is not None:
+                st.checked += 1
+                if shape.checksum_ok(data, result):
+                    st.past_checksum += 1
             if rng.random() < 0.01 and len(corpus) < 2000:
                 corpus.append(data)
+            if max_inputs is not None and st.tried >= max_inputs:
+                names.remove(name)
+                if not names:
+                    break
     return stats
 
 
@@ -154,12 +217,22 @@ def main(argv: list[str] | None = None) -> int:
         argv, extra = argv[:cut], argv[cut + 1:]
     parser = argparse.ArgumentParser(prog="python -m tools.fuzz_codecs",
                                      description=__doc__.split("\n\n")[0])
-    parser.add_argument("--seconds", type=float, default=60.0, help="run time (default 60)")
+    parser.add_argument("--seconds", type=float,
+                        help="run time (default 60, or no limit with --inputs)")
     parser.add_argument("--seed", type=int, default=1, help="random seed (default 1)")
     parser.add_argument("--target", action="append", help="only this target (repeatable)")
     parser.add_argument("--engine", choices=("mutational", "atheris"), default="mutational")
+    parser.add_argument("--mode", choices=MODES, default="mixed",
+                        help="how inputs are made (default mixed: structure-aware and garbage)")
+    parser.add_argument("--inputs", type=int, metavar="N",
+                        help="stop each target after N inputs (default: run for --seconds)")
+    parser.add_argument("--progress", type=float, metavar="S",
+                        help="print the table so far every S seconds (a long run)")
+    parser.add_argument("--coverage", action="store_true",
+                        help="branch coverage of each decoder module (coverage.py, pure Python)")
     parser.add_argument("--list", action="store_true", help="list the targets and exit")
     args = parser.parse_args(argv)
+    start = time.monotonic()
     targets = all_targets()
     if args.list:
         print("\n".join(sorted(targets)))
@@ -170,8 +243,13 @@ def main(argv: list[str] | None = None) -> int:
             print(f"kaylion fuzz: unknown target {unknown[0]!r} (see --list)", file=sys.stderr)
             return 2
         targets = {t: targets[t] for t in args.target}
+    if args.seconds is None:
+        args.seconds = float("inf") if args.inputs is not None else 60.0
     if args.seconds <= 0:
         print("kaylion fuzz: --seconds must be positive", file=sys.stderr)
+        return 2
+    if args.inputs is not None and args.inputs <= 0:
+        print("kaylion fuzz: --inputs must be positive", file=sys.stderr)
         return 2
     if args.engine == "atheris":
         if len(targets) != 1:
@@ -179,20 +257,53 @@ def main(argv: list[str] | None = None) -> int:
             return 2
         return run_atheris(next(iter(targets.values())), extra)
 
-    start = time.monotonic()
-    stats = run_mutational(targets, args.seconds, args.seed)
-    elapsed = time.monotonic() - start
+    if args.coverage:
+        return run_coverage(argv)
+
+    def show(so_far: dict[str, TargetStats]) -> None:
+        for line in format_stats(so_far, time.monotonic() - start, args.seed, args.mode):
+            print(line)
+        print(flush=True)
+
+    stats = run_mutational(targets, args.seconds, args.seed, mode=args.mode,
+                           max_inputs=args.inputs, progress=show if args.progress else None,
+                           progress_every_s=args.progress or 600.0)
+    for line in format_stats(stats, time.monotonic() - start, args.seed, args.mode):
+        print(line)
+    return 1 if any(s.failures for s in stats.values()) else 0
+
+
+def _share(value: float | None) -> str:
+    return "-" if value is None else f"{100 * value:.1f} %"
+
+
+def format_stats(stats: dict[str, TargetStats], elapsed: float, seed: int,
+                 mode: str) -> list[str]:
+    """The run's table and every failure, as printed."""
     total = sum(s.tried for s in stats.values())
-    failed = {name: s for name, s in stats.items() if s.failures}
-    print(f"fuzzed {len(stats)} targets for {elapsed:.1f} s: {total} inputs, seed {args.seed}")
-    print(f"{'target':28} {'inputs':>9} {'ProtocolError':>14} {'undeclared':>11}")
+    lines = [f"fuzzed {len(stats)} targets for {elapsed:.1f} s: {total} inputs, seed {seed}, "
+             f"mode {mode}",
+             f"{'target':26} {'inputs':>10} {'past check':>10} {'decoded':>8} "
+             f"{'ProtocolError':>13} {'undeclared':>10}"]
     for name in sorted(stats):
         s = stats[name]
-        print(f"{name:28} {s.tried:9d} {s.declared_errors:14d} {len(s.failures):11d}")
-    for name, s in failed.items():
+        lines.append(f"{name:26} {s.tried:10d} {_share(s.past_share):>10} "
+                     f"{_share(s.decoded / s.tried if s.tried else None):>8} "
+                     f"{s.declared_errors:13d} {len(s.failures):10d}")
+    for name, s in stats.items():
         for data, what in s.failures:
-            print(f"FAIL {name}: {what}\n  input: {data.hex()}")
-    return 1 if failed else 0
+            lines.append(f"FAIL {name} (first at input {s.first_failure}): {what}\n"
+                         f"  input: {data.hex()}")
+    return lines
+
+
+def run_coverage(argv: list[str]) -> int:
+    """The same run under coverage.py on the pure sources, in a child process (module
+    docstring): KAYLION_NATIVE=0 whatever this process runs, and coverage started before any
+    decoder module is imported, so their definitions count too."""
+    env = dict(os.environ, KAYLION_NATIVE="0")
+    cmd = [sys.executable, "-m", "tools.fuzz_coverage", *[a for a in argv if a != "--coverage"]]
+    return subprocess.run(cmd, env=env, check=False).returncode
 
 
 if __name__ == "__main__":
