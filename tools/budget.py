@@ -20,8 +20,10 @@ from firmware_model.errors import FirmwareConfigError
 from firmware_model.flight_firmware import TASKS, FlightFirmware
 from firmware_model.settings import FirmwareSettings
 from firmware_model.sram import sram_usage
+from protocols import openlog
 from protocols.ppm import RX31D_FORMAT, encode_stream
 from protocols.vn100 import build_ascii, build_binary
+from tools.hazards import card_config, openlog_escape_warnings
 
 __all__ = ["budget_report", "feed_synthetic_flight", "format_report"]
 
@@ -102,8 +104,11 @@ def _stats(values: list[int]) -> dict[str, float]:
     return {"mean": sum(values) / len(values), "max": max(values)}
 
 
-def budget_report(firmware: FlightFirmware, seconds: float) -> dict[str, Any]:
-    """Run `firmware` (inputs already given) for `seconds` and build the budget report."""
+def budget_report(firmware: FlightFirmware, seconds: float,
+                  card: openlog.OpenLogConfig | None = None) -> dict[str, Any]:
+    """Run `firmware` (inputs already given) for `seconds` and build the budget report.
+    `card`: the OpenLog CONFIG.TXT the log goes to (default: the card kaylion prepares), for
+    the hazards it meets (`warnings`, tools/hazards.py)."""
     s = firmware.settings
     firmware.run_until(int(seconds * 1_000_000_000))
     ticks = [t for t in firmware.ticks]
@@ -196,6 +201,7 @@ def budget_report(firmware: FlightFirmware, seconds: float) -> dict[str, Any]:
         "sram_items": {item.name: item.bytes for item in sram.items},
         "fits": not problems,
         "problems": problems,
+        "warnings": openlog_escape_warnings(s, card if card is not None else card_config(s.baud)),
     }
 
 
@@ -225,4 +231,5 @@ def format_report(report: dict[str, Any]) -> str:
     else:
         lines.append("fits: NO")
         lines.extend(f"  - {p}" for p in report["problems"])
+    lines.extend(f"warning: {w}" for w in report.get("warnings", []))
     return "\n".join(lines)

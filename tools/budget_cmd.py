@@ -5,11 +5,13 @@ from __future__ import annotations
 
 import argparse
 import json
+from pathlib import Path
 from typing import Any
 
 from firmware_model.errors import FirmwareConfigError
 from firmware_model.flight_firmware import FlightFirmware
 from firmware_model.settings import FirmwareSettings, SettingError
+from protocols import openlog
 from tools.budget import budget_report, feed_synthetic_flight, format_report
 from tools.errors import UsageError
 
@@ -52,13 +54,23 @@ def _run(args: argparse.Namespace) -> int:
             raise
         given = ", ".join(f"{options[n]} {overrides[n]}" for n in options)
         raise UsageError(f"{given}: the firmware cannot run with it: {err}") from err
+    card = _card(args.card) if args.card else None
     feed_synthetic_flight(firmware, seconds)
-    report = budget_report(firmware, seconds)
+    report = budget_report(firmware, seconds, card)
     if args.json:
         print(json.dumps(report, indent=2, sort_keys=True))
     else:
         print(format_report(report))
     return 0
+
+
+def _card(path: str) -> openlog.OpenLogConfig:
+    """The settings OpenLog takes from a card's CONFIG.TXT (as it parses it)."""
+    try:
+        text = Path(path).read_bytes().decode("latin-1")
+    except OSError as err:
+        raise UsageError(f"--card {path}: cannot read: {err.strerror or err}") from err
+    return openlog.parse_config(text)
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -73,5 +85,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--seconds", metavar="S", default="4",
                    help="simulated seconds, the first one the firmware's log start delay (default 4)")
     p.add_argument("--settings", metavar="TOML", help="firmware settings file (default packaged)")
+    p.add_argument("--card", metavar="CONFIG.TXT",
+                   help="the OpenLog card's CONFIG.TXT the log goes to, for its hazards "
+                        "(default: the card kaylion prepares, escape detection off)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=_run)

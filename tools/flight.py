@@ -38,9 +38,11 @@ from plant.calibration import hover_trim
 from plant.sensors import Vn100Config, Vn100Model
 from plant.simulator import TRUTH_COLUMNS, Plant
 from protocols import openlog, ppm
+from tools.hazards import EscapeRuns, card_config
 from tools.scenario import CHANNELS, FIRMWARE_CHANNELS, REST_US, Scenario, ScenarioError
 
-__all__ = ["Flight", "FlightResult", "ComponentClock", "DEFAULT_PLANT_RATE_HZ"]
+__all__ = ["Flight", "FlightResult", "ComponentClock", "DEFAULT_PLANT_RATE_HZ", "card_config",
+           "prepare_card"]
 
 NS_PER_S: Final = 1_000_000_000
 # The plant's step, matched to its dynamics: the fastest are the motors (t_m = 82 ms) and the
@@ -66,6 +68,7 @@ class FlightResult:
     openlog: OpenLogDevice
     imu_faults: UartByteFaults
     radio_loss: RadioLinkLoss
+    escape_runs: int = 0  # runs of the card's escape char on the log line (tools/hazards.py)
     summary: dict[str, Any] = field(default_factory=dict)
 
 
@@ -129,13 +132,13 @@ def channel_order(settings: FirmwareSettings) -> list[int]:
     return [CHANNELS.index(FIRMWARE_CHANNEL_NAMES[name]) for name in settings.channel_map]
 
 
-def prepare_card(card: SdCard, baud: int) -> SdCard:
+def prepare_card(card: SdCard, baud: int, overrides: dict[str, int] | None = None) -> SdCard:
     """A new card is prepared as a user would: a CONFIG.TXT at the firmware's baud (OpenLog
-    at its factory 9600 would read nothing). OpenLog rewrites it at boot in its own format,
-    with the other fields from its EEPROM."""
+    at its factory 9600 would read nothing), escape detection off (`card_config`). OpenLog
+    rewrites it at boot in its own format, with the other fields from its EEPROM."""
     if openlog.CONFIG_FILE_NAME not in card.files:
-        card.write_file(openlog.CONFIG_FILE_NAME, openlog.config_file_bytes(
-            openlog.OpenLogConfig(baud=baud)))
+        card.write_file(openlog.CONFIG_FILE_NAME,
+                        openlog.config_file_bytes(card_config(baud, overrides)))
     return card
 
 
@@ -180,7 +183,8 @@ class Flight:
         self.sensor = Vn100Model(sensor_config(scenario, s), self.rng)
         # batch_isrs=False: every ISR through the chip's arbitration one at a time, for checks
         self.firmware = FlightFirmware(s, batch_isrs=batch_isrs)
-        self.card = prepare_card(card if card is not None else SdCard(), s.baud)
+        self.card = prepare_card(card if card is not None else SdCard(), s.baud,
+                                 scenario.openlog)
         setting = self.firmware.usart.setting
         tx_baud = SenderBaud.of_avr(s.f_cpu_hz, setting.ubrr, setting.u2x)
         # the only draw before the flight: OpenLog's card-stall generator's seed
@@ -206,6 +210,10 @@ class Flight:
             motor_failures=failures, disturbances=disturbances)
         self.sticks = StickRecorder()
         self.vehicle.transmitter.rf.taps.append(self.sticks)
+        # the log line's escape-char runs (OpenLog's default three when the card has none)
+        on_card = card_config(s.baud, scenario.openlog)
+        self.escape_runs = EscapeRuns(on_card.escape_char, on_card.escape_count or 3)
+        self.vehicle.openlog.rxi.taps.append(self.escape_runs)
         self.extra: list[Component] = []
         self.simulation = CoSimulation(self.vehicle.components, plant_dt_ns)
 
@@ -228,4 +236,4 @@ class Flight:
             log_name=self.openlog.log_name, truth=v.airframe.truth,
             truth_columns=TRUTH_COLUMNS, sticks=self.sticks.rows, vehicle=v,
             firmware=self.firmware, openlog=self.openlog, imu_faults=self.imu_faults,
-            radio_loss=self.radio_loss)
+            radio_loss=self.radio_loss, escape_runs=self.escape_runs.runs)

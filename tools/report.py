@@ -8,9 +8,11 @@ import math
 from typing import Any
 
 from firmware_model.checks import FLAG_BITS, STATE_NAMES
+from protocols import openlog
 from protocols.logrecord import decode_card
 from tools.budget import budget_report
 from tools.flight import FlightResult
+from tools.hazards import openlog_escape_warnings
 from tools.native import status as native_status
 from tools.outcome import find_crash, truth_array
 
@@ -32,6 +34,9 @@ def flight_report(result: FlightResult, seconds: float) -> dict[str, Any]:
         "syncs": s.syncs, "sleeps": s.sleeps, "rotations": s.rotations,
         "block_writes": s.block_writes, "stalls": s.stalls,
         "max_ring_fill": s.max_ring_fill,
+        "escape_char": ol.config.escape_char if ol.config else None,
+        "escape_count": ol.config.escape_count if ol.config else None,
+        "escape_runs": result.escape_runs, "escaped": _escaped(ol),
     }
     report["links"] = {
         "vn100_to_flight_cpu": _verdict(fw.usart.rx_link),
@@ -47,12 +52,20 @@ def flight_report(result: FlightResult, seconds: float) -> dict[str, Any]:
     report["log_records_dropped"] = fw.logger.dropped
     report["rx_overruns"] = fw.usart.rx_dor + fw.usart.rx_ring_drops
     report["flight"] = flight_outcome(result)
+    if ol.config is not None:  # the card OpenLog booted with, not the one kaylion would make
+        report["warnings"] = openlog_escape_warnings(fw.settings, ol.config,
+                                                     runs=result.escape_runs, escaped=_escaped(ol))
     for name, v in report["links"].items():
         if not (v["data_ok"] and v["stop_ok"]):
             report["fits"] = False
             report["problems"].append(f"uart link {name}: bytes misread "
                                       f"(receiver {v['rate_error_ppm'] / 1e4:+.2f} % off)")
     return report
+
+
+def _escaped(ol: Any) -> bool:
+    """OpenLog left logging for its command shell: it sent `~` and its prompt `>`."""
+    return openlog.ESCAPE_ACK + openlog.COMMAND_PROMPT in ol.tx
 
 
 def flight_outcome(result: FlightResult) -> dict[str, Any]:
@@ -126,6 +139,7 @@ def summary_lines(result: FlightResult, budget: dict[str, Any], wall_s: float) -
         f"{'yes' if budget['fits'] else 'NO'}",
     ]
     lines += [f"  - {p}" for p in budget["problems"]]
+    lines += [f"warning: {w}" for w in budget.get("warnings", [])]
     return lines
 
 

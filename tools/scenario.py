@@ -36,6 +36,9 @@ A scenario is a TOML file (the built-in ones live in `tools/scenarios/`, chosen 
     gyro_noise_rad_s = 2e-3         # field name (plant/sensors.py; limits: SENSOR_KEYS)
     [battery]
     soc = 1.0
+    [openlog]                       # the new card's CONFIG.TXT (tools/flight.card_config):
+    escape_count = 3                # OpenLog's own default; kaylion's card has 0 (off)
+    escape_char = 26
 
 For each channel the stick value at time t comes from the last `[[sticks]]` entry (in file order)
 whose window holds t, else the channel's rest position (throttle and aux low, the rest centred).
@@ -90,6 +93,11 @@ SENSOR_KEYS: dict[str, tuple[Any, float | None, float | None]] = {
     "ground_pressure_kpa": (float, 1.0, 200.0),
     "ground_altitude_m": (float, -1000.0, 20_000.0),
 }
+
+
+# [openlog] keys: CONFIG.TXT fields of a new card, with the ranges OpenLog takes them in
+# (protocols/openlog.py `parse_config_report`: escape char 1..127, escape count 0..254).
+OPENLOG_KEYS: dict[str, tuple[int, int]] = {"escape_char": (1, 127), "escape_count": (0, 254)}
 
 
 class ScenarioError(Exception):
@@ -177,6 +185,7 @@ class Scenario:
     firmware: dict[str, Any] = field(default_factory=dict)
     sensor: dict[str, Any] = field(default_factory=dict)
     battery_soc: float = 1.0
+    openlog: dict[str, int] = field(default_factory=dict)  # CONFIG.TXT fields of a new card
     source: str = "<built-in>"
 
     def stick_us(self, channel: str, t_s: float) -> float:
@@ -320,11 +329,16 @@ def parse_scenario(text: str, source: str = "<string>", default_name: str = "sce
     battery = _Reader(source, top.get("battery", dict, {}), "battery.")
     soc = battery.get("soc", float, 1.0, lo=0.0, hi=1.0)
     battery.finish()
+    card = _Reader(source, top.get("openlog", dict, {}), "openlog.")
+    card_fields = {key: card.get(key, int, lo=lo, hi=hi)
+                   for key, (lo, hi) in OPENLOG_KEYS.items() if key in card.table}
+    card.used.update(OPENLOG_KEYS)
+    card.finish()
     top.finish()
     return Scenario(name=name, description=description, duration_s=duration, seed=seed,
                     sticks=sticks, pilot=pilot, disturbances=disturbances, faults=faults,
                     firmware=dict(firmware), sensor=dict(sensor), battery_soc=soc,
-                    source=source)
+                    openlog=card_fields, source=source)
 
 
 def _tables(top: _Reader, key: str) -> list[dict[str, Any]]:

@@ -78,8 +78,9 @@ def fly_reference(scenario: Scenario, plant_dt_ns: int = 5_000_000,
     fw = FlightFirmware(s)
     setting = fw.usart.setting
     card = SdCard()
-    card.write_file(openlog.CONFIG_FILE_NAME,
-                    openlog.config_file_bytes(openlog.OpenLogConfig(baud=s.baud)))
+    # the card as kaylion prepares it: the firmware's baud, escape detection off
+    card.write_file(openlog.CONFIG_FILE_NAME, openlog.config_file_bytes(openlog.OpenLogConfig(
+        **{"baud": s.baud, "escape_count": 0, **scenario.openlog})))
     ol = OpenLogDevice(card, SenderBaud.of_avr(s.f_cpu_hz, setting.ubrr, setting.u2x),
                        seed=int(rng.integers(2**31)))
     escs = [ReferenceEsc() for _ in range(4)]
