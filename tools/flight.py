@@ -30,7 +30,8 @@ from firmware_model.settings import FirmwareSettings
 from firmware_model.uart_sampling import SenderBaud
 from hil_bridge.airframe import Disturbance, MotorFailure
 from hil_bridge.faults import FaultWindow, RadioLinkLoss, UartByteFaults
-from hil_bridge.kaylion import KayLion, wire_kaylion
+from hil_bridge.glitches import FaultChain, SecondBinaryOutput, SeparatorLoss
+from hil_bridge.kaylion import VN100_BAUD, KayLion, wire_kaylion
 from hil_bridge.loop import Component, ComponentClock, CoSimulation
 from hil_bridge.radio import HeightHold
 from hil_bridge.wires import ValueLine
@@ -69,6 +70,9 @@ class FlightResult:
     imu_faults: UartByteFaults
     radio_loss: RadioLinkLoss
     escape_runs: int = 0  # runs of the card's escape char on the log line (tools/hazards.py)
+    separators_lost: int = 0  # PPM separator pulses the ppm_separator_loss fault removed
+    binary_packets_added: int = 0  # by imu_binary_output, and how many held a `$`
+    binary_packets_with_dollar: int = 0
     summary: dict[str, Any] = field(default_factory=dict)
 
 
@@ -195,6 +199,14 @@ class Flight:
         self.imu_faults = UartByteFaults(self.rng, loss=_windows(scenario, "imu_byte_loss"),
                                          corruption=_windows(scenario, "imu_corruption"))
         self.radio_loss = RadioLinkLoss(_windows(scenario, "ppm_loss"))
+        # the hazards' fault models (hil_bridge/glitches.py), only where the scenario has them
+        self.separator_loss = SeparatorLoss(self.rng, _windows(scenario, "ppm_separator_loss"))
+        self.second_output = SecondBinaryOutput(
+            self.rng, _windows(scenario, "imu_binary_output"), 10 * NS_PER_S // VN100_BAUD)
+        imu_fault: Any = self.imu_faults if self.imu_faults.windows else None
+        if self.second_output.windows:
+            imu_fault = (self.second_output if imu_fault is None
+                         else FaultChain(self.second_output, imu_fault))
         self.vehicle = wire_kaylion(
             plant=self.plant, sensor=self.sensor, imu_format=s.imu_format, cpu=self.firmware,
             cpu_tx_baud=tx_baud, escs=[Attiny13aEsc() for _ in range(4)], openlog=self.openlog,
@@ -205,9 +217,11 @@ class Flight:
             trainer_adds_stick=pilot is not None and pilot.add_sticks,
             throttle_rest_us=float(REST_US["throttle"]),
             # attached only where the scenario has windows: a clean wire pays nothing
-            imu_fault=self.imu_faults if self.imu_faults.windows else None,
+            imu_fault=imu_fault,
             radio_fault=self.radio_loss if self.radio_loss.windows else None,
             motor_failures=failures, disturbances=disturbances)
+        if self.separator_loss.windows:
+            self.vehicle.wires["rx31d.ppm->avr.icp1"].fault = self.separator_loss
         self.sticks = StickRecorder()
         self.vehicle.transmitter.rf.taps.append(self.sticks)
         # the log line's escape-char runs (OpenLog's default three when the card has none)
@@ -236,4 +250,7 @@ class Flight:
             log_name=self.openlog.log_name, truth=v.airframe.truth,
             truth_columns=TRUTH_COLUMNS, sticks=self.sticks.rows, vehicle=v,
             firmware=self.firmware, openlog=self.openlog, imu_faults=self.imu_faults,
-            radio_loss=self.radio_loss, escape_runs=self.escape_runs.runs)
+            radio_loss=self.radio_loss, escape_runs=self.escape_runs.runs,
+            separators_lost=self.separator_loss.separators_lost,
+            binary_packets_added=self.second_output.packets_added,
+            binary_packets_with_dollar=self.second_output.packets_with_dollar)

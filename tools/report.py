@@ -48,7 +48,10 @@ def flight_report(result: FlightResult, seconds: float) -> dict[str, Any]:
                           "bytes_dropped": faults.bytes_dropped,
                           "bytes_misread": fw.usart.rx_misread, "late_bytes": fw.late_rx_bytes}
     report["ppm_link"] = {"frames": v.rx31d.frames,
-                          "frames_suppressed": result.radio_loss.frames_lost}
+                          "frames_suppressed": result.radio_loss.frames_lost,
+                          "separators_lost": result.separators_lost}
+    report["imu_link"]["binary_packets_added"] = result.binary_packets_added
+    report["imu_link"]["binary_packets_with_dollar"] = result.binary_packets_with_dollar
     report["log_records_dropped"] = fw.logger.dropped
     report["rx_overruns"] = fw.usart.rx_dor + fw.usart.rx_ring_drops
     report["flight"] = flight_outcome(result)

@@ -26,9 +26,9 @@ A scenario is a TOML file (the built-in ones live in `tools/scenarios/`, chosen 
     moment_nm = [2e-4, 0.0, 0.0]
 
     [[faults]]                      # ppm_loss | imu_corruption | imu_byte_loss | motor_failure
-    kind = "ppm_loss"
-    start_s = 12.0
-    end_s = 14.0
+    kind = "ppm_loss"               # | ppm_separator_loss (rate: per separator pulse)
+    start_s = 12.0                  # | imu_binary_output (rate: per $VNYMR sentence, an
+    end_s = 14.0                    #   ASCII firmware only: hil_bridge/glitches.py)
 
     [firmware]                      # overrides of firmware settings, by FirmwareSettings
     baud = 125000                   # field name (firmware_model/settings.py)
@@ -71,7 +71,8 @@ FIRMWARE_CHANNELS = ("thr", "ail", "ele", "rud", "aux1", "aux2", "aux3")
 REST_US = {"throttle": 1000, "aileron": 1500, "elevator": 1500, "rudder": 1500,
            "aux1": 1000, "aux2": 1000, "aux3": 1000}
 STICK_MIN_US, STICK_MAX_US = 800, 2200
-FAULT_KINDS = ("ppm_loss", "imu_corruption", "imu_byte_loss", "motor_failure")
+FAULT_KINDS = ("ppm_loss", "imu_corruption", "imu_byte_loss", "motor_failure",
+               "ppm_separator_loss", "imu_binary_output")
 SEED_MAX = 2**63 - 1
 _VECTOR = "vector"
 # [sensor] keys (Vn100Config's fields): TOML type and limits. The limits are sanity bounds far
@@ -326,6 +327,7 @@ def parse_scenario(text: str, source: str = "<string>", default_name: str = "sce
     sensor = top.get("sensor", dict, {})
     if firmware or sensor:
         _sensor(source, sensor, _firmware(source, firmware))
+    _second_output(source, faults, firmware)
     battery = _Reader(source, top.get("battery", dict, {}), "battery.")
     soc = battery.get("soc", float, 1.0, lo=0.0, hi=1.0)
     battery.finish()
@@ -433,13 +435,26 @@ def _fault(source: str, i: int, table: dict[str, Any]) -> Fault:
         raise r.fail("kind", f"{kind!r} is not one of {', '.join(FAULT_KINDS)}")
     start, end = _window(r)
     rate, motor, health = 0.0, 0, 0.0
-    if kind in ("imu_corruption", "imu_byte_loss"):
+    if kind in ("imu_corruption", "imu_byte_loss", "ppm_separator_loss", "imu_binary_output"):
         rate = r.get("rate", float, lo=0.0, hi=1.0)
     if kind == "motor_failure":
         motor = r.get("motor", int, lo=1, hi=4)
         health = r.get("health", float, 0.0, lo=0.0, hi=1.0)
     r.finish()
     return Fault(kind, start, end, rate, motor, health)
+
+
+def _second_output(source: str, faults: tuple[Fault, ...], firmware: dict[str, Any]) -> None:
+    """imu_binary_output adds a 41-byte packet after each $VNYMR sentence: it needs the ASCII
+    firmware, and room on the line between sentences (at most 50 per second)."""
+    for i, f in enumerate(faults):
+        if f.kind != "imu_binary_output":
+            continue
+        settings = FirmwareSettings.load().with_overrides(**firmware)
+        if settings.imu_format != "ascii" or settings.imu_rate_hz > 50:
+            raise ScenarioError(f"{source}: faults[{i}].kind: imu_binary_output needs "
+                                f"firmware.imu_format = \"ascii\" at imu_rate_hz <= 50 (got "
+                                f"{settings.imu_format} at {settings.imu_rate_hz} Hz)")
 
 
 def _firmware(source: str, table: dict[str, Any]) -> FirmwareSettings:

@@ -94,8 +94,94 @@ def test_escape_runs_counts_a_run_split_across_blocks_once():
     ("[openlog]\nescape_count = 300\n", "openlog.escape_count: 300 is outside 0..254"),
     ("[openlog]\nescape_char = 0\n", "openlog.escape_char: 0 is outside 1..127"),
     ("[openlog]\nbaud = 9600\n", "openlog.baud: unknown key"),
+    ('[[faults]]\nkind = "imu_binary_output"\nrate = 1.0\n',
+     'faults[0].kind: imu_binary_output needs firmware.imu_format = "ascii"'),
+    ('[[faults]]\nkind = "ppm_separator_loss"\n', "faults[0].rate: missing"),
 ])
-def test_a_bad_openlog_table_is_one_line(table, message):
+def test_a_bad_hazard_key_is_one_line(table, message):
     with pytest.raises(ScenarioError) as err:
         parse_scenario("duration_s = 1.0\n" + table, "s.toml")
     assert message in str(err.value) and "\n" not in str(err.value)
+
+
+class _Pin:
+    """A tap on the PPM pin: its waveform after the fault, as (level0, times) windows."""
+
+    def __init__(self) -> None:
+        self.windows: list[tuple[int, list[int]]] = []
+
+    def on_edges(self, wire, level0: int, times: list[int]) -> None:
+        self.windows.append((level0, list(times)))
+
+
+def test_a_lost_ppm_separator_costs_frames_never_a_shifted_stick():
+    from protocols.edges import Edge
+    from protocols.ppm import ARDUPILOT_RULES, PpmEdgeDecoder, PpmFrame
+
+    flight = Flight(load_scenario("ppm_separator_loss"))
+    pin = _Pin()
+    flight.vehicle.wires["rx31d.ppm->avr.icp1"].taps.append(pin)
+    result = flight.run()
+    report = flight_report(result, 30.0)
+    lost = report["ppm_link"]["separators_lost"]
+    assert lost >= 10 and report["ppm"]["frames_rejected"] >= lost
+    # no shortened frame reached the sticks: aileron and elevator are centred throughout
+    log = {n: d for n, d in result.card.items() if n.startswith("LOG")}
+    records = decode_card(sorted(log.items())).records
+    assert {(r.values[9], r.values[10]) for r in records} <= {(1500, 1500), (0, 0)}
+    # ArduPilot's PPMSum rules on the same pin publish frames one channel short
+    edges = [Edge(t, level0 ^ (i & 1)) for level0, times in pin.windows
+             for i, t in enumerate(times)]
+    frames = [f for f in PpmEdgeDecoder(ARDUPILOT_RULES).feed(edges) if isinstance(f, PpmFrame)]
+    def as_sent(w: tuple) -> bool:  # ail, ele 1500 us; rud 1000, 1500 or 2000; aux 1000
+        def near(x, v):
+            return x is not None and abs(x - v) < 20_000
+        return len(w) == 7 and near(w[1], 1_500_000) and near(w[2], 1_500_000) and any(
+            near(w[3], v) for v in (1_000_000, 1_500_000, 2_000_000)) and all(
+            near(x, 1_000_000) for x in w[4:])
+
+    wrong = [f for f in frames if not as_sent(f.widths_ns)]
+    assert len(wrong) >= lost // 2 and all(len(f.widths_ns) < 7 for f in wrong)
+    # and in some the throttle position carries the aileron: the frame lost its throttle
+    assert any(f.widths_ns[:2] == (1_500_000, 1_500_000) for f in wrong)
+
+
+def test_a_dollar_in_a_second_binary_output_costs_the_ascii_firmware_a_sentence():
+    result = Flight(load_scenario("vn100_second_output")).run()
+    report = flight_report(result, 12.0)
+    with_dollar = report["imu_link"]["binary_packets_with_dollar"]
+    assert report["imu_link"]["binary_packets_added"] == 400 and with_dollar >= 30
+    clean = Flight(dataclasses.replace(load_scenario("vn100_second_output"), faults=())).run()
+    lost = clean.firmware.imu_rx.good - result.firmware.imu_rx.good
+    # one sentence per packet holding a `$` (fewer: a 0x0A after the `$` ends the false line)
+    assert with_dollar - 5 <= lost <= with_dollar
+
+
+def test_the_binary_receiver_ignores_a_dollar_vn_inside_a_packet():
+    import struct
+
+    from firmware_model.cycles import default_costs
+    from firmware_model.vn100_rx import Vn100BinaryReceiver
+    from protocols.vn100 import Vn100Framer, build_ascii, build_binary
+
+    # a yaw whose float32 bytes are `$VN` then the exponent: 51.58 deg
+    yaw = struct.unpack("<f", b"$VNB")[0]
+    packet = build_binary({"yaw_pitch_roll": (yaw, 1.0, 2.0), "angular_rate": (0.0,) * 3,
+                           "accel": (0.0, 0.0, -9.8)})
+    assert b"$VN" in packet
+    sentence = build_ascii("VNYMR", [1.0] * 12)
+    stream = (packet + sentence) * 20
+    rx = Vn100BinaryReceiver(0x01, 0x0128, default_costs())
+    assert len(rx.feed(stream)[1]) == 20
+    framer = Vn100Framer()
+    out = [*framer.feed(stream), *framer.flush()]
+    assert framer.binary_frames == 20 and framer.ascii_frames == 20 and len(out) == 40
+
+
+def test_a_text_log_record_longer_than_the_tx_ring_is_always_dropped():
+    result = Flight(load_scenario("log_text_ring")).run()
+    report = flight_report(result, 12.0)
+    lg = result.firmware.logger
+    assert lg.max_record_len > result.firmware.usart.tx_capacity
+    assert lg.dropped > 0.8 * (lg.records + lg.dropped)
+    assert any("can never fit the 63-byte TX ring" in p for p in report["problems"])
