@@ -37,6 +37,7 @@ from __future__ import annotations
 
 import argparse
 import random
+import struct
 import sys
 import time
 from collections.abc import Callable
@@ -49,8 +50,9 @@ from firmware_model.openlog_firmware import IDLE_SYNC_NS, OpenLogDevice, SdCard,
 from firmware_model.settings import FirmwareSettings
 from firmware_model.uart_sampling import SenderBaud
 from protocols import openlog
+from protocols.crc import crc16_xmodem
 from protocols.ppm import RX31D_FORMAT, encode_stream
-from protocols.vn100 import build_ascii, build_binary
+from protocols.vn100 import build_ascii
 from tools.fuzz_frames import F32_SPECIALS
 
 __all__ = ["FuzzRun", "MODELS", "flight_run", "ppm_run", "esc_run", "openlog_run",
@@ -73,21 +75,18 @@ class FuzzRun:
 # ----------------------------------------------------------------------- the VN-100 line
 
 def _packet(rng: random.Random) -> bytes:
-    def value(lo: float, hi: float) -> float:
-        if rng.random() < 0.05:  # an IEEE special: the sensor must never send one, the
-            import struct  # firmware must still survive it (build_binary refuses them)
-
-            return struct.unpack("<f", rng.choice(F32_SPECIALS).to_bytes(4, "little"))[0]
-        return rng.uniform(lo, hi)
-
-    sample = {"yaw_pitch_roll": (value(-180, 180), value(-90, 90), value(-180, 180)),
-              "angular_rate": (value(-5, 5), value(-5, 5), value(-5, 5)),
-              "accel": (value(-20, 20), value(-20, 20), value(-20, 20))}
-    try:
-        return build_binary(sample)
-    except Exception:  # noqa: BLE001 - a special the encoder refuses: a plain packet instead
-        return build_binary({"yaw_pitch_roll": (1.0, 2.0, 3.0), "angular_rate": (0.0,) * 3,
-                             "accel": (0.0, 0.0, -9.8)})
+    """A binary packet of the firmware's layout (yaw/pitch/roll, rates, accel), its CRC right:
+    plausible values, and one field in twenty an IEEE special (NaN, infinity, subnormal,
+    the values where the firmware's conversion saturates) that the sensor should never send
+    and the firmware must survive."""
+    payload = bytearray()
+    for lo, hi in ((-180, 180), (-90, 90), (-180, 180)) + ((-5, 5),) * 3 + ((-20, 20),) * 3:
+        if rng.random() < 0.05:
+            payload += rng.choice(F32_SPECIALS).to_bytes(4, "little")
+        else:
+            payload += struct.pack("<f", rng.uniform(lo, hi))
+    body = b"\x01\x28\x01" + payload  # groups Common, fields 0x0128 (little-endian)
+    return b"\xfa" + body + crc16_xmodem(body).to_bytes(2, "big")
 
 
 def _sentence(rng: random.Random) -> bytes:

@@ -234,3 +234,9 @@ def test_a_broken_counter_is_reported():
     assert fuzz_pins._fly(fw, 500_000_000, 100_000_000, rx, (0, []), 0) == []
     fw.usart.rx_dor += 1  # one byte counted twice
     assert fuzz_pins.check_flight(fw, len(rx[1]), 0)[0].startswith("rx:")
+
+
+def test_the_command_reports_each_model_and_no_failure(capsys):
+    assert fuzz_pins.main(["--seconds", "0.5", "--model", "esc", "--model", "openlog"]) == 0
+    out = capsys.readouterr().out
+    assert "esc " in out and "openlog " in out and "invariants held in every run" in out
