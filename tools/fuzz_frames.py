@@ -29,6 +29,7 @@ from typing import Any
 
 from protocols.crc import crc16_xmodem, xor8
 from protocols.logrecord import CTYPES, DEFAULT_LAYOUT, LogRecord, format_header
+from protocols.ppm import PpmFrame
 from protocols.stream import BadData
 from protocols.vn100 import ASYNC_MESSAGES, BAUD_RATES, BINARY_FIELDS, AsciiAsync
 from protocols.vn100.framer import AsciiFrame, BinaryFrame
@@ -420,7 +421,7 @@ def ppm_train(rng: random.Random) -> bytes:
 
 
 def _ppm_frames(result: Any) -> bool:
-    return any(type(item).__name__ == "PpmFrame" for item in result or ())
+    return any(isinstance(item, PpmFrame) for item in result or ())
 
 
 def _card_records(result: Any) -> bool:
