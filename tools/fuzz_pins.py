@@ -204,10 +204,15 @@ def check_flight(fw: FlightFirmware, rx_given: int, tx_taken: int) -> list[str]:
     if u.rx_bytes != rx.bytes_fed + len(u.rx_ring):
         bad.append(f"rx: {u.rx_bytes} into the ring, {rx.bytes_fed} parsed + {len(u.rx_ring)} "
                    f"in the ring")
-    if hasattr(rx, "packet_len") and rx.bytes_fed != (rx.bytes_skipped + rx.good * rx.packet_len
-                                                      + len(rx.buf)):
-        bad.append(f"imu: {rx.bytes_fed} parsed, {rx.bytes_skipped} skipped + {rx.good} good "
-                   f"packets + {len(rx.buf)} held")
+    if hasattr(rx, "packet_len"):
+        if rx.bytes_fed != rx.bytes_skipped + rx.good * rx.packet_len + len(rx.buf):
+            bad.append(f"imu: {rx.bytes_fed} parsed, {rx.bytes_skipped} skipped + {rx.good} "
+                       f"good packets + {len(rx.buf)} held")
+    else:  # $VNYMR: a good sentence is 7 + 12 values (2 bytes or more each) + 5 .. 160 bytes
+        in_good = rx.bytes_fed - rx.bytes_skipped - len(rx.buf)
+        if not rx.good * 35 <= in_good <= rx.good * 160:
+            bad.append(f"imu: {rx.bytes_fed} parsed, {rx.bytes_skipped} skipped, "
+                       f"{len(rx.buf)} held: {in_good} bytes for {rx.good} good sentences")
     ticks = fw.ticks
     if len(ticks) != fw._ticks_done:
         bad.append(f"ticks: {fw._ticks_done} ended, {len(ticks)} recorded")
