@@ -15,6 +15,7 @@ import subprocess
 import sys
 import threading
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import pytest
@@ -75,21 +76,49 @@ def _same_traffic(tmp: Path) -> None:
     assert board_records[first:first + len(pc_records)] == pc_records
 
 
+def _stalled(out: Path) -> str | None:
+    """Why a real-time run says nothing of the bridge: the PC side was held up longer than
+    the firmware's IMU timeout (a loaded machine), so the board rightly saw its IMU lost."""
+    link = json.loads((out / "link.json").read_text())
+    if link["longest_send_gap_ms"] > link["imu_timeout_ms"]:
+        return (f"this machine held the PC side up {link['longest_send_gap_ms']:.0f} ms, over "
+                f"the firmware's {link['imu_timeout_ms']} ms IMU timeout")
+    return None
+
+
+def _in_real_time(fly: Callable[[Path], Path], tmp: Path) -> Path:
+    """Fly once (into a folder whose pc/ the PC side writes), and once more if the machine
+    stalled the first run past the IMU timeout; skip (saying why) only if it stalled both: a
+    closed loop in real time needs the time."""
+    why = None
+    for attempt in ("a", "b"):
+        out = fly(tmp / attempt)
+        why = _stalled(out / "pc")
+        if why is None:
+            return out
+    pytest.skip(f"{why}, twice")
+
+
 def test_board_on_a_pty_and_hil_fly_a_closed_loop_hover(tmp_path):
-    board, uart, radio = _board_pty(tmp_path, 120)
-    hil = subprocess.run([sys.executable, "-m", "tools", "hil", "--port", uart, "--pctx", radio,
-                          "--duration", "12", "--out", str(tmp_path / "pc"),
-                          "--record", str(tmp_path / "pc.capture")],
-                         cwd=ROOT, capture_output=True, text=True, timeout=120)
-    assert hil.returncode == 0, hil.stderr
-    _stop(board)
-    _climbs_and_holds(tmp_path / "pc", hold_from_s=8.0)
-    _same_traffic(tmp_path)
-    link = json.loads((tmp_path / "pc" / "link.json").read_text())
+    def fly(tmp: Path) -> Path:
+        tmp.mkdir()
+        board, uart, radio = _board_pty(tmp, 120)
+        hil = subprocess.run([sys.executable, "-m", "tools", "hil", "--port", uart, "--pctx",
+                              radio, "--duration", "12", "--out", str(tmp / "pc"),
+                              "--record", str(tmp / "pc.capture")],
+                             cwd=ROOT, capture_output=True, text=True, timeout=120)
+        assert hil.returncode == 0, hil.stderr
+        _stop(board)
+        return tmp
+
+    tmp = _in_real_time(fly, tmp_path)
+    _climbs_and_holds(tmp / "pc", hold_from_s=8.0)
+    _same_traffic(tmp)
+    link = json.loads((tmp / "pc" / "link.json").read_text())
     assert link["records_received"] > 300 and link["crc_failures"] == 0
     assert link["latency_ms"]["count"] > 300 and link["port_gaps_s"] == []
     assert link["cpu_share"] < 0.9, "it sleeps between steps instead of spinning"
-    cards = [p.name for p in (tmp_path / "pc" / "sd").iterdir()]
+    cards = [p.name for p in (tmp / "pc" / "sd").iterdir()]
     assert "LOG00000.TXT" in cards and "CONFIG.TXT" in cards
 
 
@@ -138,25 +167,30 @@ class Relay:
 
 
 def test_the_same_flight_over_socket_urls_on_loopback(tmp_path):
-    relay = Relay(pairs=2)
-    p = relay.ports
-    try:
-        board = _kaylion("board", "--port", f"socket://127.0.0.1:{p[0]}",
-                         "--radio", f"socket://127.0.0.1:{p[2]}", "--duration", "120",
-                         "--record", str(tmp_path / "board.capture"))
-        time.sleep(1.0)
-        hil = subprocess.run([sys.executable, "-m", "tools", "hil", "--port",
-                              f"socket://127.0.0.1:{p[1]}", "--pctx",
-                              f"socket://127.0.0.1:{p[3]}", "--duration", "11",
-                              "--out", str(tmp_path / "pc"), "--record",
-                              str(tmp_path / "pc.capture")],
-                             cwd=ROOT, capture_output=True, text=True, timeout=120)
-        assert hil.returncode == 0, hil.stderr
-        _stop(board)
-    finally:
-        relay.close()
-    _climbs_and_holds(tmp_path / "pc", hold_from_s=8.0)
-    _same_traffic(tmp_path)
+    def fly(tmp: Path) -> Path:
+        tmp.mkdir()
+        relay = Relay(pairs=2)
+        p = relay.ports
+        try:
+            board = _kaylion("board", "--port", f"socket://127.0.0.1:{p[0]}",
+                             "--radio", f"socket://127.0.0.1:{p[2]}", "--duration", "120",
+                             "--record", str(tmp / "board.capture"))
+            time.sleep(1.0)
+            hil = subprocess.run([sys.executable, "-m", "tools", "hil", "--port",
+                                  f"socket://127.0.0.1:{p[1]}", "--pctx",
+                                  f"socket://127.0.0.1:{p[3]}", "--duration", "11",
+                                  "--out", str(tmp / "pc"), "--record",
+                                  str(tmp / "pc.capture")],
+                                 cwd=ROOT, capture_output=True, text=True, timeout=120)
+            assert hil.returncode == 0, hil.stderr
+            _stop(board)
+        finally:
+            relay.close()
+        return tmp
+
+    tmp = _in_real_time(fly, tmp_path)
+    _climbs_and_holds(tmp / "pc", hold_from_s=8.0)
+    _same_traffic(tmp)
 
 
 def test_a_pulled_cable_is_a_gap_and_the_bridge_reconnects(tmp_path):
