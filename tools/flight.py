@@ -37,7 +37,8 @@ from firmware_model.settings import FirmwareSettings
 from firmware_model.uart_sampling import SenderBaud
 from hil_bridge.airframe import Disturbance, MotorFailure
 from hil_bridge.faults import FaultWindow, RadioLinkLoss, UartByteFaults
-from hil_bridge.kaylion import KayLion, wire_kaylion
+from hil_bridge.glitches import FaultChain, SecondBinaryOutput, SeparatorLoss
+from hil_bridge.kaylion import VN100_BAUD, KayLion, wire_kaylion
 from hil_bridge.loop import Component, ComponentClock, CoSimulation
 from hil_bridge.radio import HeightHold, PositionHold
 from hil_bridge.wires import ValueLine
@@ -46,9 +47,11 @@ from plant.imperfections import IDEAL, Imperfections, build_rng, draw, vn100_err
 from plant.sensors import Vn100Config, Vn100Model
 from plant.simulator import TRUTH_COLUMNS, Plant
 from protocols import openlog, ppm
+from tools.hazards import EscapeRuns, card_config
 from tools.scenario import CHANNELS, FIRMWARE_CHANNELS, REST_US, Scenario, ScenarioError
 
-__all__ = ["Flight", "FlightResult", "ComponentClock", "DEFAULT_PLANT_RATE_HZ", "vehicle_build"]
+__all__ = ["Flight", "FlightResult", "ComponentClock", "DEFAULT_PLANT_RATE_HZ", "card_config",
+           "prepare_card", "vehicle_build"]
 
 NS_PER_S: Final = 1_000_000_000
 # The plant's step, matched to its dynamics: the fastest are the motors (t_m = 82 ms) and the
@@ -74,6 +77,10 @@ class FlightResult:
     openlog: OpenLogDevice
     imu_faults: UartByteFaults
     radio_loss: RadioLinkLoss
+    escape_runs: int = 0  # runs of the card's escape char on the log line (tools/hazards.py)
+    separators_lost: int = 0  # PPM separator pulses the ppm_separator_loss fault removed
+    binary_packets_added: int = 0  # by imu_binary_output, and how many held a `$`
+    binary_packets_with_dollar: int = 0
     build: Imperfections = IDEAL
     summary: dict[str, Any] = field(default_factory=dict)
 
@@ -154,13 +161,13 @@ def channel_order(settings: FirmwareSettings) -> list[int]:
     return [CHANNELS.index(FIRMWARE_CHANNEL_NAMES[name]) for name in settings.channel_map]
 
 
-def prepare_card(card: SdCard, baud: int) -> SdCard:
+def prepare_card(card: SdCard, baud: int, overrides: dict[str, int] | None = None) -> SdCard:
     """A new card is prepared as a user would: a CONFIG.TXT at the firmware's baud (OpenLog
-    at its factory 9600 would read nothing). OpenLog rewrites it at boot in its own format,
-    with the other fields from its EEPROM."""
+    at its factory 9600 would read nothing), escape detection off (`card_config`). OpenLog
+    rewrites it at boot in its own format, with the other fields from its EEPROM."""
     if openlog.CONFIG_FILE_NAME not in card.files:
-        card.write_file(openlog.CONFIG_FILE_NAME, openlog.config_file_bytes(
-            openlog.OpenLogConfig(baud=baud)))
+        card.write_file(openlog.CONFIG_FILE_NAME,
+                        openlog.config_file_bytes(card_config(baud, overrides)))
     return card
 
 
@@ -213,7 +220,8 @@ class Flight:
                                  vn100_errors(b, self.params))
         # batch_isrs=False: every ISR through the chip's arbitration one at a time, for checks
         self.firmware = FlightFirmware(s, batch_isrs=batch_isrs)
-        self.card = prepare_card(card if card is not None else SdCard(), s.baud)
+        self.card = prepare_card(card if card is not None else SdCard(), s.baud,
+                                 scenario.openlog)
         setting = self.firmware.usart.setting
         tx_baud = SenderBaud.of_avr(s.f_cpu_hz, setting.ubrr, setting.u2x)
         # the only draw before the flight: OpenLog's card-stall generator's seed
@@ -224,6 +232,14 @@ class Flight:
         self.imu_faults = UartByteFaults(self.rng, loss=_windows(scenario, "imu_byte_loss"),
                                          corruption=_windows(scenario, "imu_corruption"))
         self.radio_loss = RadioLinkLoss(_windows(scenario, "ppm_loss"))
+        # the hazards' fault models (hil_bridge/glitches.py), only where the scenario has them
+        self.separator_loss = SeparatorLoss(self.rng, _windows(scenario, "ppm_separator_loss"))
+        self.second_output = SecondBinaryOutput(
+            self.rng, _windows(scenario, "imu_binary_output"), 10 * NS_PER_S // VN100_BAUD)
+        imu_fault: Any = self.imu_faults if self.imu_faults.windows else None
+        if self.second_output.windows:
+            imu_fault = (self.second_output if imu_fault is None
+                         else FaultChain(self.second_output, imu_fault))
         self.vehicle = wire_kaylion(
             plant=self.plant, sensor=self.sensor, imu_format=s.imu_format, cpu=self.firmware,
             cpu_tx_baud=tx_baud,
@@ -236,11 +252,17 @@ class Flight:
             trainer_adds_stick=pilot is not None and pilot.add_sticks,
             throttle_rest_us=float(REST_US["throttle"]),
             # attached only where the scenario has windows: a clean wire pays nothing
-            imu_fault=self.imu_faults if self.imu_faults.windows else None,
+            imu_fault=imu_fault,
             radio_fault=self.radio_loss if self.radio_loss.windows else None,
             motor_failures=failures, disturbances=disturbances, esc_of_pin=esc_of_pin)
+        if self.separator_loss.windows:
+            self.vehicle.wires["rx31d.ppm->avr.icp1"].fault = self.separator_loss
         self.sticks = StickRecorder()
         self.vehicle.transmitter.rf.taps.append(self.sticks)
+        # the log line's escape-char runs (OpenLog's default three when the card has none)
+        on_card = card_config(s.baud, scenario.openlog)
+        self.escape_runs = EscapeRuns(on_card.escape_char, on_card.escape_count or 3)
+        self.vehicle.openlog.rxi.taps.append(self.escape_runs)
         self.extra: list[Component] = []
         self.simulation = CoSimulation(self.vehicle.components, plant_dt_ns)
 
@@ -263,4 +285,8 @@ class Flight:
             log_name=self.openlog.log_name, truth=v.airframe.truth,
             truth_columns=TRUTH_COLUMNS, sticks=self.sticks.rows, vehicle=v,
             firmware=self.firmware, openlog=self.openlog, imu_faults=self.imu_faults,
-            radio_loss=self.radio_loss, build=self.build)
+            radio_loss=self.radio_loss, escape_runs=self.escape_runs.runs,
+            separators_lost=self.separator_loss.separators_lost,
+            binary_packets_added=self.second_output.packets_added,
+            binary_packets_with_dollar=self.second_output.packets_with_dollar,
+            build=self.build)
