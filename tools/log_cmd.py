@@ -4,6 +4,7 @@
     kaylion log decode DIR [--csv OUT]
     kaylion log stats DIR [--json]
     kaylion log plot DIR --out FILE.png [--flight N]
+    kaylion log export DIR --format ulog|mcap|csv --out FILE [--flight N]
 """
 
 from __future__ import annotations
@@ -102,6 +103,19 @@ def cmd_plot(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_export(args: argparse.Namespace) -> int:
+    from tools.export import export_flight
+
+    log = export_flight(args.dir, args.format, args.out, args.flight)
+    for note in log.notes:
+        print(f"kaylion: note: {note}", file=sys.stderr)
+    rows = ", ".join(f"{len(t.data)} {t.name} rows" for t in log.topics)
+    budget = "" if log.budget is None else ", the budget"
+    print(f"flight {log.flight} of {log.flights}: {rows}{budget} as {args.format} -> {args.out} "
+          f"({args.out.stat().st_size:,} bytes)", file=sys.stderr)
+    return 0
+
+
 def _check_image_name(out: Path) -> None:
     """--out must end in an image format matplotlib writes (none: PNG)."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
@@ -121,7 +135,8 @@ def _flight_number(text: str) -> int:
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
-    """Add `log` and its sub-subcommands (decode, stats, plot) to the `kaylion` parser."""
+    """Add `log` and its sub-subcommands (decode, stats, plot, export) to the `kaylion`
+    parser."""
     parser = subparsers.add_parser("log", help="decode, summarise and plot an OpenLog card",
                                    description=__doc__.split("\n\n")[0])
     sub = parser.add_subparsers(dest="log_command", metavar="LOG_COMMAND")
@@ -161,3 +176,16 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     plot.add_argument("--flight", type=_flight_number, metavar="N",
                       help="flight to plot (default: the last on the card)")
     plot.set_defaults(func=cmd_plot)
+
+    export = sub.add_parser(
+        "export", help="the flight's log, truth, sticks and budget as ULog, MCAP or CSV",
+        description="One flight (default: the last) as ULog (PX4's format: pyulog, "
+        "PlotJuggler, Flight Review), MCAP with JSON schemas (Foxglove, PlotJuggler) or one "
+        "CSV in time order: its card records (fields as logged and in SI), truth.csv, "
+        "sticks.csv and budget.json. Topics and fields: tools/export.py.")
+    export.add_argument("dir", type=Path, metavar="DIR", help=dir_help)
+    export.add_argument("--format", required=True, choices=("ulog", "mcap", "csv"))
+    export.add_argument("--out", type=Path, required=True, metavar="FILE")
+    export.add_argument("--flight", type=_flight_number, metavar="N",
+                        help="flight to export (default: the last on the card)")
+    export.set_defaults(func=cmd_export)
