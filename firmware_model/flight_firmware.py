@@ -34,7 +34,7 @@ from __future__ import annotations
 from typing import Final
 
 from firmware_model.atmega328p import Atmega328p, FirmwareInputError, FirmwareOutputs
-from firmware_model.checks import FAILSAFE, FLAG_LATE, FLAG_LOG_DROPPED, FlightChecks
+from firmware_model.checks import DISARMED, FAILSAFE, FLAG_LATE, FLAG_LOG_DROPPED, FlightChecks
 from firmware_model.cycles import CostTable, default_costs
 from firmware_model.interrupts import VECTORS, InterruptSource
 from firmware_model.logger import FlightLogger
@@ -213,6 +213,10 @@ class FlightFirmware(Atmega328p):
         self._pending_imu_cycles = 0
         self.imu: ImuSample | None = None
         self.ticks: list[TickRecord] = []
+        # (start cycle of the tick, new state) each time the checks change the arming state
+        # (firmware_model.checks: DISARMED, ARMED, FAILSAFE); it starts DISARMED
+        self.state_changes: list[tuple[int, int]] = []
+        self._state_prev = DISARMED
         self._ticks_done = 0
         # the tick in progress, from _start_tick to _end_tick (fields of its TickRecord)
         self._in_tick = False
@@ -369,6 +373,9 @@ class FlightFirmware(Atmega328p):
         ppm_lost = ppm.lost
         # (3) checks
         checks_cycles = checks.update(now_ticks, ppm_lost, thr, rud)
+        if checks.state != self._state_prev:  # rare: a trace's armed and failsafe lines
+            self._state_prev = checks.state
+            self.state_changes.append((start, checks.state))
         enabled = checks.motors_enabled
         # (4) control
         imu = self.imu

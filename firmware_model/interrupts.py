@@ -108,10 +108,31 @@ class InterruptController:
     """
 
     def __init__(self) -> None:
+        # Each ISR's (start, end, vector) while a trace asks for them (`record_spans`); None,
+        # the usual case, costs the ISR paths one comparison.
+        self.spans: list[int] | None = None
+        self.spans_from = 0
+        self.spans_until = 0
         self.reset()
 
+    def record_spans(self, from_cycle: int, until_cycle: int) -> list[int]:
+        """From now on keep every ISR that starts in [from_cycle, until_cycle) as three ints
+        in the returned list: its start cycle, the cycle its RETI completes, its vector."""
+        self.spans = []
+        self.spans_from = from_cycle
+        self.spans_until = until_cycle
+        return self.spans
+
+    def note_span(self, start: int, end: int, vector: int) -> None:
+        """One ISR for `spans` (called only while it is a list)."""
+        spans = self.spans
+        if spans is not None and self.spans_from <= start < self.spans_until:
+            spans.append(start)
+            spans.append(end)
+            spans.append(vector)
+
     def reset(self) -> None:
-        """No ISR running; statistics cleared."""
+        """No ISR running; statistics cleared (a span recording goes on)."""
         self.busy_until = 0
         self.isr_cycles = 0
         size = max(VECTORS.values()) + 1
@@ -147,6 +168,8 @@ class InterruptController:
         self.busy_until = end + MAIN_INSTRUCTIONS_BETWEEN
         self.isr_cycles += cost_cycles
         latency = start - request_cycle + RESPONSE_CYCLES + JMP_CYCLES
+        if self.spans is not None:
+            self.note_span(start, end, vector)
         t = self._tally[vector]
         t.runs += 1
         t.cycles += cost_cycles

@@ -331,6 +331,7 @@ class Usart0:
         line_t = self._line_t
         line_b = self._line_b
         ns_num, ns_den = self._ns_num, self._ns_den
+        tracing = ic.spans is not None  # a trace's ISR spans (InterruptController.note_span)
         rx_runs = rx_lat = rx_max = ud_runs = ud_lat = ud_max = 0
         put = drops = 0
         end = -1
@@ -359,6 +360,8 @@ class Usart0:
                     del rx_b[j:m]
                     n = len(rx_t)
                 end = start + rx_cost
+                if tracing:
+                    ic.note_span(start, end, _V_RX)
                 lat = start - r_rx + ENTRY_CYCLES
                 rx_runs += 1
                 rx_lat += lat
@@ -375,6 +378,8 @@ class Usart0:
                 # UDR0 empty: the ring's next byte moves into UDR0, and onto the line when the
                 # shift register is free; UDR0 is empty again when it moves there
                 end = start + ud_cost
+                if tracing:
+                    ic.note_span(start, end, _V_UDRE)
                 lat = start - r_ud + ENTRY_CYCLES
                 ud_runs += 1
                 ud_lat += lat

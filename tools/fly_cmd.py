@@ -5,7 +5,9 @@ recorded), DIR/truth.csv (plant truth at 100 Hz), DIR/sticks.csv (the PPM channe
 one row per frame), DIR/budget.json (the firmware's cycle, UART and SRAM budget for this flight,
 plus what was dropped where) and DIR/openlog_eeprom.bin (the emulated OpenLog's EEPROM, so a
 second flight onto the same card continues its file numbering and settings, as the real one
-does). A short summary goes to stdout, a progress bar to stderr on a terminal.
+does). A short summary goes to stdout, a progress bar to stderr on a terminal. `--trace
+FILE.vcd [--trace-window START:END]` also writes the wires as a VCD trace (tools/traces.py).
+The flying is tools/flown.py's `fly`, which `kaylion.fly` is too.
 """
 
 from __future__ import annotations
@@ -16,10 +18,10 @@ import time
 from pathlib import Path
 
 from tools.errors import InputFileError, UsageError
-from tools.flight import DEFAULT_PLANT_RATE_HZ, Flight
-from tools.flight_files import EEPROM_FILE, read_card, read_eeprom, write_outputs
-from tools.report import flight_report, summary_lines
+from tools.flight import DEFAULT_PLANT_RATE_HZ
+from tools.flown import fly
 from tools.scenario import SEED_MAX, builtin_scenarios, load_scenario
+from tools.traces import add_trace_arguments
 
 
 class _Progress:
@@ -51,6 +53,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--plant-rate", type=int, default=DEFAULT_PLANT_RATE_HZ,
                    help=f"plant integration rate in Hz (default {DEFAULT_PLANT_RATE_HZ})")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    add_trace_arguments(p)
     p.set_defaults(func=run)
 
 
@@ -68,21 +71,11 @@ def run(args: argparse.Namespace) -> int:
         raise UsageError(f"--out {out}: exists and is not a folder")
     if (out / "sd").exists() and not (out / "sd").is_dir():
         raise InputFileError(f"{out / 'sd'}: exists and is not a folder (the card goes there)")
-    card = read_card(out / "sd")
-    eeprom = read_eeprom(out / EEPROM_FILE)
-    flight = Flight(scenario, seed=args.seed, duration_s=args.duration, card=card,
-                    openlog_eeprom=eeprom, plant_dt_ns=1_000_000_000 // args.plant_rate,
-                    vehicle_path=args.vehicle)
     progress = None if args.no_progress or not sys.stderr.isatty() else _Progress(sys.stderr)
-    started = time.perf_counter()
-    result = flight.run(progress=progress)
-    wall = time.perf_counter() - started
-    seconds = flight.duration_ns / 1e9
-    budget = flight_report(result, seconds)
-    budget["wall_seconds"] = wall
-    out.mkdir(parents=True, exist_ok=True)
-    write_outputs(out, result, budget)
-    for line in summary_lines(result, budget, wall):
+    flown = fly(scenario, seed=args.seed, duration_s=args.duration, out=out, trace=args.trace,
+                trace_window=args.trace_window, vehicle=args.vehicle,
+                plant_rate_hz=args.plant_rate, progress=progress)
+    for line in flown.summary():
         print(line)
     print(f"wrote {out / 'sd'}, {out / 'truth.csv'}, {out / 'sticks.csv'}, {out / 'budget.json'}")
     return 0

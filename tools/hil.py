@@ -54,6 +54,7 @@ from tools.flight import (
     stick_program,
 )
 from tools.scenario import REST_US, Scenario
+from tools.traces import TraceFile, TraceInfo
 
 __all__ = ["run_hil", "run_board", "replay", "HilRun", "BoardRun", "ReplayResult",
            "open_uart", "open_pctx", "check_sticks_reach_board", "PC_STEP_NS",
@@ -117,6 +118,7 @@ class HilRun:
     duration_ns: int
     interrupted: bool
     notes: list[str] = field(default_factory=list)
+    trace: TraceInfo | None = None
 
     def report(self) -> dict[str, Any]:
         r = self.side.report()
@@ -130,9 +132,11 @@ def run_hil(scenario: Scenario, uart: Any, *, seed: int | None = None,
             clock: WallClock | None = None, capture_path: str | Path | None = None,
             card: SdCard | None = None, vehicle_path: str | None = None,
             lead_ns: int = 1_000_000,
-            status: Callable[[HilSide, float], None] | None = None) -> HilRun:
+            status: Callable[[HilSide, float], None] | None = None,
+            trace: TraceFile | None = None) -> HilRun:
     """The PC side against a board on `uart` (hil_bridge/hil.py), for the scenario's duration
-    (or `duration_s`) of wall time."""
+    (or `duration_s`) of wall time; `trace`: its wires (no flight CPU markers: the CPU is the
+    board)."""
     clock = clock or WallClock()
     seed = scenario.seed if seed is None else seed
     s = firmware_settings(scenario)
@@ -165,6 +169,8 @@ def run_hil(scenario: Scenario, uart: Any, *, seed: int | None = None,
         side.transmitter.rf.taps.append(sticks)
     duration_ns = int(round((duration_s or scenario.duration_s) * NS_PER_S))
     sim = CoSimulation(side.components, PC_STEP_NS)
+    if trace is not None:
+        trace.attach(side.wires)
     notes: list[str] = []
     said: dict[str, bool] = {}
 
@@ -190,7 +196,8 @@ def run_hil(scenario: Scenario, uart: Any, *, seed: int | None = None,
         notes.append(f"the longest wait between two VN-100 packets sent was {gap_ms:.0f} ms, "
                      f"over the firmware's IMU timeout ({side.imu_timeout_ms} ms): the board "
                      "saw its IMU lost (this machine was too busy to keep time?)")
-    return HilRun(side, card, sticks, duration_ns, sim.interrupted, notes)
+    info = None if trace is None else trace.finish(sim.t_ns, f"kaylion hil {scenario.name}")
+    return HilRun(side, card, sticks, duration_ns, sim.interrupted, notes, info)
 
 
 def check_sticks_reach_board(scenario: Scenario, has_pctx: bool) -> None:
@@ -254,6 +261,7 @@ class BoardRun:
     card: SdCard
     interrupted: bool
     duration_ns: int
+    trace: TraceInfo | None = None
 
 
 def _board_parts(scenario: Scenario, seed: int, card: SdCard | None,
@@ -280,8 +288,10 @@ def _board_parts(scenario: Scenario, seed: int, card: SdCard | None,
 def run_board(scenario: Scenario, uart: Any, *, radio: Any = None, seed: int | None = None,
               duration_s: float | None = None, clock: WallClock | None = None,
               capture_path: str | Path | None = None, card: SdCard | None = None,
-              status: Callable[[BoardSide, float], None] | None = None) -> BoardRun:
-    """The firmware model as a board on `uart` (hil_bridge/board.py), in real time."""
+              status: Callable[[BoardSide, float], None] | None = None,
+              trace: TraceFile | None = None) -> BoardRun:
+    """The firmware model as a board on `uart` (hil_bridge/board.py), in real time; `trace`:
+    its wires and the firmware's markers."""
     clock = clock or WallClock()
     seed = scenario.seed if seed is None else seed
     fw, ol, card, sticks = _board_parts(scenario, seed, card, radio is not None)
@@ -293,6 +303,8 @@ def run_board(scenario: Scenario, uart: Any, *, radio: Any = None, seed: int | N
                       capture=capture, **sticks)
     duration_ns = int(round((duration_s or scenario.duration_s) * NS_PER_S))
     sim = CoSimulation(side.components, BOARD_STEP_NS)
+    if trace is not None:
+        trace.attach(side.wires, fw, "avr")
 
     def progress(_frac: float) -> None:
         if status is not None:
@@ -303,7 +315,8 @@ def run_board(scenario: Scenario, uart: Any, *, radio: Any = None, seed: int | N
     finally:
         if capture is not None:
             capture.close()
-    return BoardRun(side, card, sim.interrupted, duration_ns)
+    info = None if trace is None else trace.finish(sim.t_ns, f"kaylion board {scenario.name}")
+    return BoardRun(side, card, sim.interrupted, duration_ns, info)
 
 
 @dataclass
@@ -316,15 +329,18 @@ class ReplayResult:
     same: bool
     differences: list[str]
     records: int
+    trace: TraceInfo | None = None
 
 
-def replay(capture: Capture, scenario: Scenario, *, seed: int | None = None) -> ReplayResult:
+def replay(capture: Capture, scenario: Scenario, *, seed: int | None = None,
+           trace: TraceFile | None = None) -> ReplayResult:
     """Feed a capture's RX stream (and radio) into the firmware model in emulated time.
 
     A board capture (`side` "board"): its recorded inputs at their recorded times; the TX line
     then carries, byte for byte, what the board sent. A PC capture (a real board's run): the
     VN-100 bytes the PC sent (its "tx") go into the model; the model's log is compared record
-    by record with what the board sent back (its "rx")."""
+    by record with what the board sent back (its "rx"). `trace`: the replay's wires and the
+    firmware's markers."""
     side_name = capture.header.get("side")
     seed = capture.header.get("seed", scenario.seed) if seed is None else seed
     if side_name == "board":
@@ -341,12 +357,15 @@ def replay(capture: Capture, scenario: Scenario, *, seed: int | None = None) -> 
         raise UsageError(f"capture side {side_name!r}: expected 'board' or 'pc'")
     fw, ol, card, sticks = _board_parts(scenario, int(seed), None, radio)
     side = wire_board(firmware=fw, openlog=ol, clock=WallClock(), replay=feed, **sticks)
+    if trace is not None:
+        trace.attach(side.wires, fw, "avr")
     step = int(capture.header.get("step_ns", BOARD_STEP_NS))
     if side_name == "pc":
         step = BOARD_STEP_NS
     end = capture.end_ns + step
     duration = -(-end // step) * step
     times, data = replay_board(side, duration, step)
+    info = None if trace is None else trace.finish(duration, "kaylion replay")
     _t, recorded = capture.stream(recorded_dir)
     if side_name == "board":
         n = min(len(data), len(recorded))
@@ -357,7 +376,7 @@ def replay(capture: Capture, scenario: Scenario, *, seed: int | None = None) -> 
         diffs = _record_differences(data, recorded)
         same = not diffs
         records = _count_records(recorded)
-    return ReplayResult(side, card, times, data, recorded, same, diffs, records)
+    return ReplayResult(side, card, times, data, recorded, same, diffs, records, info)
 
 
 def _first_difference(a: bytes, b: bytes) -> str:

@@ -15,6 +15,9 @@ CAPTURE` on `hil` and `board` writes every byte of each direction with its time
 (hil_bridge/capture.py). `imu` reads a real VN-100 (or anything speaking its protocol),
 configured with `--configure` for the firmware's binary output and verified register by
 register (hil_bridge/imu.py), and prints its samples live.
+
+`hil`, `board` and `replay` take `--trace FILE.vcd [--trace-window START:END]` as `kaylion fly`
+does (tools/traces.py): their wires (and, on `board` and `replay`, the firmware's markers).
 """
 
 from __future__ import annotations
@@ -40,6 +43,7 @@ from tools.hil import (
     write_hil_outputs,
 )
 from tools.scenario import builtin_scenarios, load_scenario
+from tools.traces import add_trace_arguments, open_trace
 
 __all__ = ["register"]
 
@@ -69,19 +73,22 @@ def cmd_hil(args: argparse.Namespace) -> int:
     uart = open_uart(args.port, s.baud, clock, reconnect=not args.no_reconnect)
     pctx_port, pctx_hid = open_pctx(args.pctx, clock)
     check_sticks_reach_board(scenario, args.pctx != "none")
+    trace = open_trace(args.trace, args.trace_window, duration or scenario.duration_s)
     card = read_card(out / "sd") if out is not None else None
     print(f"hil: {scenario.name} on {args.port} for {duration or scenario.duration_s:.1f} s, "
           f"sticks {'by PCTx on ' + args.pctx if args.pctx != 'none' else 'from the board'}",
           file=sys.stderr, flush=True)
     run = run_hil(scenario, uart, seed=args.seed, duration_s=duration, pctx_port=pctx_port,
                   pctx_hid=pctx_hid, clock=clock, capture_path=args.record, card=card,
-                  lead_ns=int(args.lead_ms * 1e6))
+                  lead_ns=int(args.lead_ms * 1e6), trace=trace)
     uart.close()
     if pctx_port is not None:
         pctx_port.close()
     report = run.report() if out is None else write_hil_outputs(out, run)
     for line in summary(report):
         print(line)
+    if run.trace is not None:
+        print(run.trace.line())
     if out is not None:
         print(f"wrote {out / 'sd'}, {out / 'truth.csv'}, {out / 'link.json'}")
     return 130 if run.interrupted else 0
@@ -123,6 +130,7 @@ def cmd_board(args: argparse.Namespace) -> int:
     out = _out(args.out)
     if args.pty == (args.port is not None):
         raise UsageError("board: give --pty or --port URL (one of them)")
+    trace = open_trace(args.trace, args.trace_window, duration or scenario.duration_s)
     clock = WallClock()
     from tools.flight import firmware_settings
 
@@ -147,13 +155,15 @@ def cmd_board(args: argparse.Namespace) -> int:
         radio = open_uart(args.radio, 115200, clock) if args.radio != "none" else None
     card = read_card(out / "sd") if out is not None else None
     run = run_board(scenario, uart, radio=radio, seed=args.seed, duration_s=duration,
-                    clock=clock, capture_path=args.record, card=card)
+                    clock=clock, capture_path=args.record, card=card, trace=trace)
     for p in pairs:
         p.close()
     fw = run.side.firmware
     print(f"board: {len(fw.ticks)} ticks, imu good {fw.imu_rx.good} crc fail "
           f"{fw.imu_rx.crc_failures}, ppm frames {fw.ppm.frames_ok}, log records "
           f"{fw.logger.records}, ends {STATE_NAMES.get(fw.checks.state, fw.checks.state)}")
+    if run.trace is not None:
+        print(run.trace.line())
     if out is not None:
         sd = out / "sd"
         sd.mkdir(parents=True, exist_ok=True)
@@ -173,8 +183,9 @@ def cmd_replay(args: argparse.Namespace) -> int:
     source = str(name)
     scenario = load_scenario(source[len("<built-in "):-1] if source.startswith("<built-in ")
                              else source)
-    result = replay(capture, scenario)
     out = _out(args.out)
+    trace = open_trace(args.trace, args.trace_window)
+    result = replay(capture, scenario, trace=trace)
     assert out is not None
     sd = out / "sd"
     sd.mkdir(parents=True, exist_ok=True)
@@ -188,6 +199,8 @@ def cmd_replay(args: argparse.Namespace) -> int:
         print(f"replay of a {side} capture: the model's log differs from the capture's:")
         for d in result.differences:
             print(f"  {d}")
+    if result.trace is not None:
+        print(result.trace.line())
     print(f"wrote {sd}")
     return 0 if result.same else 1
 
@@ -264,6 +277,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--lead-ms", type=float, default=1.0,
                    help="read the board this long before each 5 ms step ends (default 1.0)")
     p.add_argument("--no-reconnect", action="store_true", help="stop trying when the port goes")
+    add_trace_arguments(p)
     p.set_defaults(func=cmd_hil)
 
     b = subparsers.add_parser(
@@ -280,6 +294,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     b.add_argument("--seed", type=int, default=None)
     b.add_argument("--out", type=Path, default=None, help="write the board's card and budget")
     b.add_argument("--record", type=Path, default=None, metavar="CAPTURE")
+    add_trace_arguments(b)
     b.set_defaults(func=cmd_board)
 
     r = subparsers.add_parser(
@@ -288,6 +303,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                     "emulated time and compare its log with the capture's.")
     r.add_argument("capture", type=Path, metavar="CAPTURE")
     r.add_argument("--out", type=Path, required=True, help="write the replayed card here")
+    add_trace_arguments(r)
     r.set_defaults(func=cmd_replay)
 
     m = subparsers.add_parser(

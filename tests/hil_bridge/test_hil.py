@@ -20,6 +20,7 @@ import pytest
 
 from hil_bridge.capture import read_capture
 from hil_bridge.ports import PtyPair
+from tests.tools.traces import read_vcd, uart_bytes
 from tools.cli import main
 from tools.hil import log_records
 
@@ -82,6 +83,43 @@ def test_board_on_a_pty_and_hil_fly_a_closed_loop_hover(tmp_path):
     assert link["cpu_share"] < 0.9, "it sleeps between steps instead of spinning"
     cards = [p.name for p in (tmp_path / "pc" / "sd").iterdir()]
     assert "LOG00000.TXT" in cards and "CONFIG.TXT" in cards
+
+
+def _bytes_in(times, data, start_ns, end_ns):
+    return [b for t, b in zip(times, data, strict=True) if start_ns <= t < end_ns]
+
+
+def test_board_and_hil_trace_their_wires(tmp_path):
+    """`--trace` on both sides: the PC's VN-100 line carries the packets it sent, the board's
+    RXD and TXD what its capture holds; the board's trace has the firmware's markers, the PC's
+    (whose CPU is the board) the board's PWM pins as its log records set them and the ESCs."""
+    board = _kaylion("board", "--pty", "--duration", "5", "--record", str(tmp_path / "b.capture"),
+                     "--trace", str(tmp_path / "b.vcd"), "--trace-window", "2:4")
+    uart = board.stdout.readline().split()[1]
+    radio = board.stdout.readline().split()[1]
+    hil = subprocess.run([sys.executable, "-m", "tools", "hil", "--port", uart, "--pctx", radio,
+                          "--duration", "3.5", "--record", str(tmp_path / "pc.capture"),
+                          "--trace", str(tmp_path / "h.vcd"), "--trace-window", "2:3"],
+                         cwd=ROOT, capture_output=True, text=True, timeout=120)
+    assert hil.returncode == 0, hil.stderr
+    assert "trace: " in hil.stdout and "2.000..3.000 s" in hil.stdout
+    board.wait(timeout=60)
+    assert board.returncode == 0, board.stderr.read()
+    pc_vcd, board_vcd = read_vcd(tmp_path / "h.vcd"), read_vcd(tmp_path / "b.vcd")
+    assert {"vn100_tx", "board_txd", "board_oc0a", "esc4_gate"} <= set(pc_vcd.pins)
+    assert "avr_tick" not in pc_vcd.pins
+    assert {"avr_rxd", "avr_txd", "rx31d_ppm", "avr_oc2b", "avr_tick", "avr_isr",
+            "avr_armed"} <= set(board_vcd.pins)
+    window = (2_000_000_000 + 5_000_000, 3_000_000_000 - 5_000_000)
+    sent = _bytes_in(*read_capture(tmp_path / "pc.capture").stream("tx"), *window)
+    traced = [b for _t, b in uart_bytes(pc_vcd.pins["vn100_tx"], 115200, *window)]
+    assert len(sent) > 6_000 and traced == sent
+    captured = read_capture(tmp_path / "b.capture")
+    window = (2_000_000_000 + 5_000_000, 4_000_000_000 - 5_000_000)
+    for pin, direction, baud in (("avr_rxd", "rx", 115200), ("avr_txd", "tx", 8e6 / 72)):
+        want = _bytes_in(*captured.stream(direction), *window)
+        got = [b for _t, b in uart_bytes(board_vcd.pins[pin], baud, *window)]
+        assert got == want, pin
 
 
 class Relay:

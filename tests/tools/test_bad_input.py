@@ -2,6 +2,8 @@
 `kaylion: error: ...` naming the option or the file and key, and the reason, with exit code 2;
 never a traceback, never Python's own message."""
 
+from pathlib import Path
+
 import pytest
 
 from protocols.logrecord import DEFAULT_LAYOUT, encode_binary, format_header
@@ -82,6 +84,42 @@ def test_bad_option_is_one_line_naming_it(tmp_path, capsys, argv, option, reason
         argv = [*argv, "--out", tmp_path / "o", "--no-progress"]
     one_line_error(capsys, argv, option, reason, absent=("kaylion_firmware.toml",))
     assert isinstance(raised_by(argv), UsageError)
+
+
+TRACE_CASES = [
+    (["--trace-window", "1:2"], "--trace-window", "give --trace FILE.vcd too"),
+    (["--trace", "{tmp}/t.vcd", "--trace-window", "3"], "--trace-window 3", "expected START:END"),
+    (["--trace", "{tmp}/t.vcd", "--trace-window", "a:b"], "--trace-window a:b", "as numbers"),
+    (["--trace", "{tmp}/t.vcd", "--trace-window", "2:1"], "--trace-window 2:1",
+     "END must be after START"),
+    (["--trace", "{tmp}/t.vcd", "--trace-window=-1:2"], "--trace-window -1:2", ">= 0 s"),
+    (["--trace", "{tmp}/t.vcd", "--trace-window", "nan:"], "--trace-window nan:", "finite"),
+    (["--trace", "{tmp}/t.vcd", "--trace-window", "1:inf"], "--trace-window 1:inf", "finite"),
+    (["--trace", "{tmp}/t.vcd", "--trace-window", "0.05:1"], "--trace-window 0.05:1",
+     "starts at or after the run's end (0.05 s)"),
+    (["--trace", "{tmp}/no/such/t.vcd"], "--trace {tmp}/no/such/t.vcd",
+     "cannot write: No such file or directory"),
+    (["--trace", "{tmp}"], "--trace {tmp}", "cannot write: Is a directory"),
+]
+
+
+@pytest.mark.parametrize(("extra", "option", "reason"), TRACE_CASES,
+                         ids=[" ".join(c[0]) for c in TRACE_CASES])
+def test_a_bad_trace_option_is_one_line_before_anything_flies(tmp_path, capsys, extra, option,
+                                                              reason):
+    extra = [e.format(tmp=tmp_path) for e in extra]
+    argv = ["fly", "--duration", SHORT, "--out", tmp_path / "o", "--no-progress", *extra]
+    one_line_error(capsys, argv, option.format(tmp=tmp_path), reason)
+    assert not (tmp_path / "o").exists(), "it stopped before flying"
+    assert isinstance(raised_by(argv), UsageError)
+
+
+def test_replay_and_board_check_the_trace_options_too(tmp_path, capsys):
+    capture = Path(__file__).resolve().parents[1] / "data" / "board_hover.capture.gz"
+    one_line_error(capsys, ["replay", capture, "--out", tmp_path / "r", "--trace-window", "1:2"],
+                   "--trace-window", "--trace FILE.vcd")
+    one_line_error(capsys, ["board", "--pty", "--duration", "1", "--trace", tmp_path / "b.vcd",
+                            "--trace-window", "5:6"], "--trace-window 5:6", "run's end (1 s)")
 
 
 def test_fly_out_that_is_a_file(tmp_path, capsys):
