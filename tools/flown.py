@@ -69,13 +69,14 @@ class Flown:
         return to_frame(getattr(self, name))
 
 
-def _rows(rows: list[tuple[float, ...]], columns: tuple[str, ...], ints: bool) -> np.ndarray:
-    dtype = [(c, "<f8" if c == "t" or not ints else "<u2") for c in columns[:len(rows[0])]] \
-        if rows else [(c, "<f8") for c in columns]
-    out = np.zeros(len(rows), dtype=dtype)
+def _table(rows: list[tuple[float, ...]], columns: tuple[str, ...], kind: str) -> np.ndarray:
+    """Rows in memory as the structured array their CSV file reads as (tools/tables.py): `t`
+    float64, the other columns `kind`; as many columns as a row has."""
+    names = columns[:len(rows[0])] if rows else columns
+    out = np.zeros(len(rows), dtype=[(c, "<f8" if c == "t" else kind) for c in names])
     if rows:
         table = np.array(rows, dtype=np.float64)
-        for i, (name, _kind) in enumerate(dtype):
+        for i, name in enumerate(names):
             out[name] = table[:, i]
     return out
 
@@ -115,5 +116,5 @@ def fly(scenario: str | Scenario | None = None, *, seed: int | None = None,
     if folder is not None:
         folder.mkdir(parents=True, exist_ok=True)
         write_outputs(folder, result, budget)
-    return Flown(result, budget, _rows(result.truth, result.truth_columns, False),
-                 _rows(result.sticks, STICK_COLUMNS, True), wall, info, folder)
+    return Flown(result, budget, _table(result.truth, result.truth_columns, "<f8"),
+                 _table(result.sticks, STICK_COLUMNS, "<u2"), wall, info, folder)
