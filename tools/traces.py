@@ -69,6 +69,9 @@ class TraceInfo:
     changes: int
 
     def line(self) -> str:
+        if self.end_ns <= self.start_ns:
+            return (f"trace: the run ended at {self.end_ns / 1e9:.3f} s, before the window's "
+                    f"start ({self.start_ns / 1e9:.3f} s): nothing traced, {self.path} removed")
         return (f"trace: {self.signals} signals, {self.changes:,} changes, "
                 f"{self.bytes / 1e6:.2f} MB, {self.start_ns / 1e9:.3f}..{self.end_ns / 1e9:.3f} s"
                 f" -> {self.path}")
@@ -90,8 +93,13 @@ class TraceFile:
             self.trace.watch_firmware(firmware, cpu)
 
     def finish(self, end_ns: int, comment: str = "") -> TraceInfo:
-        """Write the trace of the run that ended at `end_ns` and close the file."""
+        """Write the trace of the run that ended at `end_ns` and close the file. A run cut
+        short (Ctrl-C on `hil` or `board`) before the window began leaves no file."""
         window = self.trace.window
+        if end_ns <= window.start_ns:
+            self.handle.close()
+            self.path.unlink(missing_ok=True)
+            return TraceInfo(self.path, 0, window.start_ns, end_ns, 0, 0)
         try:
             signals = self.trace.signals(end_ns)
             end = min(end_ns, window.end_ns) if window.end_ns is not None else end_ns

@@ -127,3 +127,13 @@ def test_a_traced_flight_is_the_flight_without_the_trace():
     assert stats.changes == sum(len(s.times) for s in signals) > 100_000
     assert text.count("$var wire 1 ") == len(signals) and "$date" not in text
     assert "\n#4000000000\n$dumpvars\n" in text and text.endswith("#5000000000\n")
+
+
+def test_a_run_cut_short_before_the_window_leaves_no_trace(tmp_path):
+    from tools.traces import open_trace
+
+    trace = open_trace(tmp_path / "t.vcd", "5:6")
+    trace.attach([EdgeLine("avr.oc0a->esc1")])
+    info = trace.finish(2_000_000_000)
+    assert not (tmp_path / "t.vcd").exists()
+    assert "ended at 2.000 s, before the window's start (5.000 s): nothing traced" in info.line()
