@@ -1,5 +1,5 @@
 """`kaylion log export DIR --format ulog|mcap|csv --out FILE`: a flight's log, truth, sticks and
-budget in the formats flight-log tools open (PlotJuggler, Foxglove, pyulog, Flight Review).
+budget in the formats flight-log tools open (PlotJuggler, Foxglove, pyulog).
 
 What goes out, from the flight folder (tools/tables.py reads it):
 - `log`: the flight's card records, every layout field as logged (seq, t_ms, roll in cdeg,

@@ -180,7 +180,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     export = sub.add_parser(
         "export", help="the flight's log, truth, sticks and budget as ULog, MCAP or CSV",
         description="One flight (default: the last) as ULog (PX4's format: pyulog, "
-        "PlotJuggler, Flight Review), MCAP with JSON schemas (Foxglove, PlotJuggler) or one "
+        "PlotJuggler), MCAP with JSON schemas (Foxglove, PlotJuggler) or one "
         "CSV in time order: its card records (fields as logged and in SI), truth.csv, "
         "sticks.csv and budget.json. Topics and fields: tools/export.py.")
     export.add_argument("dir", type=Path, metavar="DIR", help=dir_help)

@@ -1,4 +1,5 @@
-"""A ULog writer: PX4's flight-log format, which pyulog, PlotJuggler and Flight Review read.
+"""A ULog writer: PX4's flight-log format, which pyulog and PlotJuggler read (PX4's Flight
+Review reads the format too, but plots PX4's own topics, which a KayLion log has none of).
 
 The format (PX4 docs, "ULog File Format", version 1): a 16-byte header (the magic `ULog`,
 0x01 0x12 0x35, the version byte 1, the start time in us as u64), then messages, each a u16
