@@ -84,13 +84,15 @@ def _table(rows: list[tuple[float, ...]], columns: tuple[str, ...], kind: str) -
 def fly(scenario: str | Scenario | None = None, *, seed: int | None = None,
         duration_s: float | None = None, out: str | Path | None = None,
         trace: str | Path | None = None, trace_window: str | None = None,
-        vehicle: str | None = None, plant_rate_hz: int = DEFAULT_PLANT_RATE_HZ,
+        vehicle: str | None = None, ideal: bool = False,
+        plant_rate_hz: int = DEFAULT_PLANT_RATE_HZ,
         progress: Callable[[float], None] | None = None) -> Flown:
     """Fly `scenario` (a built-in name, a .toml path or a Scenario; default hover).
 
     seed, duration_s: the scenario's unless given. out: a folder to write as `kaylion fly`
     does (continuing a card already there). trace, trace_window: a VCD wire trace and its
-    window, "START:END" in s (tools/traces.py). vehicle: a vehicle TOML. plant_rate_hz: the
+    window, "START:END" in s (tools/traces.py). vehicle: a vehicle TOML. ideal: the chapter's
+    symmetric vehicle, not the one built from the seed. plant_rate_hz: the
     plant's integration rate (it must divide 1e9)."""
     sc = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
     folder = Path(out) if out is not None else None
@@ -102,7 +104,7 @@ def fly(scenario: str | Scenario | None = None, *, seed: int | None = None,
         folder.mkdir(parents=True, exist_ok=True)  # a trace into the flight's own folder
     tracer = request.open() if request is not None else None
     flight = Flight(sc, seed=seed, duration_s=duration_s, card=card, openlog_eeprom=eeprom,
-                    plant_dt_ns=NS_PER_S // plant_rate_hz, vehicle_path=vehicle)
+                    plant_dt_ns=NS_PER_S // plant_rate_hz, vehicle_path=vehicle, ideal=ideal)
     if tracer is not None:
         tracer.attach(flight.vehicle.wires, flight.firmware, flight.vehicle.avr.name)
     started = time.perf_counter()

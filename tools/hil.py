@@ -35,6 +35,7 @@ from hil_bridge.hil import NO_RECORDS_S, HilSide, wire_pc_side
 from hil_bridge.loop import CoSimulation
 from hil_bridge.ports import Port, PortError, PtyPair, ReconnectingPort, SerialPort
 from hil_bridge.realtime import WallClock
+from plant.imperfections import vn100_errors
 from plant.sensors import Vn100Model
 from plant.simulator import TRUTH_COLUMNS, Plant
 from protocols import pctx
@@ -52,6 +53,7 @@ from tools.flight import (
     prepare_card,
     sensor_config,
     stick_program,
+    vehicle_build,
 )
 from tools.scenario import REST_US, Scenario
 from tools.traces import TraceFile, TraceInfo
@@ -143,8 +145,10 @@ def run_hil(scenario: Scenario, uart: Any, *, seed: int | None = None,
     check_sticks_reach_board(scenario, pctx_port is not None or pctx_hid is not None)
     params = plant_pkg.load_vehicle(vehicle_path)
     rng = np.random.default_rng(seed)
-    plant = Plant(params, dt_s=PC_STEP_NS * 1e-9, soc0=scenario.battery_soc)
-    sensor = Vn100Model(sensor_config(scenario, s), rng)
+    # the vehicle the board flies is a build, as in an emulated flight of the same seed
+    build = vehicle_build(scenario, params, seed)
+    plant = Plant(params, dt_s=PC_STEP_NS * 1e-9, soc0=scenario.battery_soc, build=build)
+    sensor = Vn100Model(sensor_config(scenario, s), rng, vn100_errors(build, params))
     card = prepare_card(card if card is not None else SdCard(), s.baud)
     setting = usart_setting_for(s.f_cpu_hz, s.baud)
     openlog = OpenLogDevice(card, SenderBaud.of_avr(s.f_cpu_hz, setting.ubrr, setting.u2x),
@@ -155,7 +159,8 @@ def run_hil(scenario: Scenario, uart: Any, *, seed: int | None = None,
         capture = CaptureWriter(capture_path, _capture_header(
             "pc", scenario, seed, PC_STEP_NS, {"board_baud": s.baud, "vn100_baud": 115200}))
     side = wire_pc_side(
-        plant=plant, sensor=sensor, settings=s, escs=[Attiny13aEsc() for _ in range(4)],
+        plant=plant, sensor=sensor, settings=s,
+        escs=[Attiny13aEsc(f_cpu_hz=build.esc_f_cpu_hz(i)) for i in range(4)],
         openlog=openlog, uart=uart, clock=clock, step_ns=PC_STEP_NS,
         truth_every_ns=NS_PER_S // TRUTH_RATE_HZ, sticks=stick_program(scenario),
         channel_order=channel_order(s), pctx_port=pctx_port, pctx_hid=pctx_hid,
@@ -212,11 +217,11 @@ def no_records_line(side: HilSide) -> str:
     if side.adapter_in.bytes_received == 0:
         return (f"no log records from the board in {NO_RECORDS_S:.0f} s: nothing came back "
                 "at all. Is its TX (PD1) on the adapter's RX, and the adapter at the "
-                "firmware's baud? (The firmware logs while armed: a board not armed yet "
-                "sends nothing.)")
+                "firmware's baud? (The firmware logs from 1 s after reset; one built with "
+                "log.when = \"armed\" sends nothing until it is armed.)")
     return (f"{side.adapter_in.bytes_received} bytes came back from the board but no log "
-            "record decoded: is the adapter at the firmware's baud, and did the board log "
-            "(it logs while armed)?")
+            "record decoded: is the adapter at the firmware's baud, and is its log layout "
+            "the firmware settings' (or did its #KLOG1 header come)?")
 
 
 def write_hil_outputs(out: Path, run: HilRun) -> dict[str, Any]:
