@@ -94,3 +94,10 @@ def test_frames_with_pandas(pair):
     assert list(frame.columns) == list(flown.records.dtype.names)
     assert frame["roll"].tolist() == flown.records["roll"].tolist()
     assert flown.frame("truth")["z"].tolist() == flown.truth["z"].tolist()
+
+
+def test_fly_ideal_is_the_chapters_vehicle_as_with_the_command():
+    ideal, built = kaylion.fly("hover", duration_s=0.5, ideal=True), kaylion.fly("hover",
+                                                                                duration_s=0.5)
+    assert ideal.result.build.is_ideal and not built.result.build.is_ideal
+    assert ideal.budget["vehicle"]["ideal"] and not built.budget["vehicle"]["ideal"]
