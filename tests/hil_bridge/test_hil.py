@@ -123,8 +123,12 @@ def test_board_on_a_pty_and_hil_fly_a_closed_loop_hover(tmp_path):
     assert "LOG00000.TXT" in cards and "CONFIG.TXT" in cards
 
 
-def _bytes_in(times, data, start_ns, end_ns):
-    return [b for t, b in zip(times, data, strict=True) if start_ns <= t < end_ns]
+def _bytes_in(times, data, start_ns, end_ns, baud):
+    """The bytes whose whole frame (start bit to stop bit, ending at its stamp) is inside the
+    window, as a UART reading only the window's waveform gets them (tests/tools/traces.py)."""
+    frame_ns = int(10e9 // baud)  # whole ns, as the trace draws a frame (hil_bridge/trace.py)
+    return [b for t, b in zip(times, data, strict=True)
+            if start_ns <= t - frame_ns and t <= end_ns]
 
 
 def test_board_and_hil_trace_their_wires(tmp_path):
@@ -149,13 +153,13 @@ def test_board_and_hil_trace_their_wires(tmp_path):
     assert {"avr_rxd", "avr_txd", "rx31d_ppm", "avr_oc2b", "avr_tick", "avr_isr",
             "avr_armed"} <= set(board_vcd.pins)
     window = (2_000_000_000 + 5_000_000, 3_000_000_000 - 5_000_000)
-    sent = _bytes_in(*read_capture(tmp_path / "pc.capture").stream("tx"), *window)
+    sent = _bytes_in(*read_capture(tmp_path / "pc.capture").stream("tx"), *window, 115200)
     traced = [b for _t, b in uart_bytes(pc_vcd.pins["vn100_tx"], 115200, *window)]
     assert len(sent) > 6_000 and traced == sent
     captured = read_capture(tmp_path / "b.capture")
     window = (2_000_000_000 + 5_000_000, 4_000_000_000 - 5_000_000)
     for pin, direction, baud in (("avr_rxd", "rx", 115200), ("avr_txd", "tx", 8e6 / 72)):
-        want = _bytes_in(*captured.stream(direction), *window)
+        want = _bytes_in(*captured.stream(direction), *window, baud)
         got = [b for _t, b in uart_bytes(board_vcd.pins[pin], baud, *window)]
         assert got == want, pin
 

@@ -84,20 +84,33 @@ def read_vcd(path: Path) -> Vcd:
 
 def uart_bytes(pin: Pin, baud: float, start_ns: int, end_ns: int) -> list[tuple[int, int]]:
     """(stop-bit end ns, byte) of every whole 8N1 frame in [start_ns, end_ns), read as a UART
-    does: a falling edge from idle starts a frame, each bit sampled at its middle."""
+    does: a falling edge from idle starts a frame, each bit sampled at its middle.
+
+    The line idles high before a pin's first change, so a first change that falls is a start
+    bit. A window can begin inside a frame, and back-to-back frames have no idle between them,
+    so after a first change that rises it finds its frames as a receiver joining a line would:
+    once the line has been high for a frame's time (inside a frame it is high for 9 bits at
+    most), the next falling edge is a start bit."""
     bit = 1e9 / baud
     out = []
+    synced = False
     i = 0
     while i < len(pin.times):
         t0 = pin.times[i]
-        if pin.levels[i] != 0 or (i and pin.levels[i - 1] != 1) or t0 < start_ns:
+        if pin.levels[i] != 0 or (i and pin.levels[i - 1] != 1):
             i += 1
             continue
+        if not synced:
+            synced = i == 0 or t0 - pin.times[i - 1] >= 10 * bit
+            if not synced:
+                i += 1
+                continue
         if t0 + 10 * bit > end_ns:
             break
-        value = sum(pin.level_at(round(t0 + (k + 1.5) * bit)) << k for k in range(8))
-        assert pin.level_at(round(t0 + 9.5 * bit)) == 1, f"no stop bit at {t0} ns"
-        out.append((round(t0 + 10 * bit), value))
+        if t0 >= start_ns:  # a frame begun before the window is read through, not kept
+            value = sum(pin.level_at(round(t0 + (k + 1.5) * bit)) << k for k in range(8))
+            assert pin.level_at(round(t0 + 9.5 * bit)) == 1, f"no stop bit at {t0} ns"
+            out.append((round(t0 + 10 * bit), value))
         while i < len(pin.times) and pin.times[i] < t0 + 9.5 * bit:
             i += 1
     return out
