@@ -27,9 +27,9 @@ A scenario is a TOML file (the built-in ones live in `tools/scenarios/`, chosen 
     moment_nm = [2e-4, 0.0, 0.0]
 
     [[faults]]                      # ppm_loss | imu_corruption | imu_byte_loss | motor_failure
-    kind = "ppm_loss"
-    start_s = 12.0
-    end_s = 14.0
+    kind = "ppm_loss"               # | ppm_separator_loss (rate: per separator pulse)
+    start_s = 12.0                  # | imu_binary_output (rate: per $VNYMR sentence, an
+    end_s = 14.0                    #   ASCII firmware only: hil_bridge/glitches.py)
 
     [firmware]                      # overrides of firmware settings, by FirmwareSettings
     baud = 125000                   # field name (firmware_model/settings.py)
@@ -37,6 +37,9 @@ A scenario is a TOML file (the built-in ones live in `tools/scenarios/`, chosen 
     gyro_noise_rad_s = 2e-3         # field name (plant/sensors.py; limits: SENSOR_KEYS)
     [battery]
     soc = 1.0
+    [openlog]                       # the new card's CONFIG.TXT (tools/flight.card_config):
+    escape_count = 3                # OpenLog's own default; kaylion's card has 0 (off)
+    escape_char = 26
     [imperfections]                 # the vehicle's spreads (plant/imperfections.py), by the
     cg_offset = 0.001               # vehicle file's [imperfections] key, as plain numbers;
     ideal = false                   # ideal = true flies the chapter's symmetric vehicle
@@ -73,7 +76,8 @@ FIRMWARE_CHANNELS = ("thr", "ail", "ele", "rud", "aux1", "aux2", "aux3")
 REST_US = {"throttle": 1000, "aileron": 1500, "elevator": 1500, "rudder": 1500,
            "aux1": 1000, "aux2": 1000, "aux3": 1000}
 STICK_MIN_US, STICK_MAX_US = 800, 2200
-FAULT_KINDS = ("ppm_loss", "imu_corruption", "imu_byte_loss", "motor_failure")
+FAULT_KINDS = ("ppm_loss", "imu_corruption", "imu_byte_loss", "motor_failure",
+               "ppm_separator_loss", "imu_binary_output")
 SEED_MAX = 2**63 - 1
 _VECTOR = "vector"
 # [sensor] keys (Vn100Config's fields): TOML type and limits. The limits are sanity bounds far
@@ -96,6 +100,11 @@ SENSOR_KEYS: dict[str, tuple[Any, float | None, float | None]] = {
     "ground_altitude_m": (float, -1000.0, 20_000.0),
     "imu_filter_window": (int, 1, 64),
 }
+
+
+# [openlog] keys: CONFIG.TXT fields of a new card, with the ranges OpenLog takes them in
+# (protocols/openlog.py `parse_config_report`: escape char 1..127, escape count 0..254).
+OPENLOG_KEYS: dict[str, tuple[int, int]] = {"escape_char": (1, 127), "escape_count": (0, 254)}
 
 
 class ScenarioError(Exception):
@@ -189,6 +198,7 @@ class Scenario:
     firmware: dict[str, Any] = field(default_factory=dict)
     sensor: dict[str, Any] = field(default_factory=dict)
     battery_soc: float = 1.0
+    openlog: dict[str, int] = field(default_factory=dict)  # CONFIG.TXT fields of a new card
     source: str = "<built-in>"
     imperfections: dict[str, Any] = field(default_factory=dict)
 
@@ -336,15 +346,21 @@ def parse_scenario(text: str, source: str = "<string>", default_name: str = "sce
     sensor = top.get("sensor", dict, {})
     if firmware or sensor:
         _sensor(source, sensor, _firmware(source, firmware))
+    _second_output(source, faults, firmware)
     battery = _Reader(source, top.get("battery", dict, {}), "battery.")
     soc = battery.get("soc", float, 1.0, lo=0.0, hi=1.0)
     battery.finish()
+    card = _Reader(source, top.get("openlog", dict, {}), "openlog.")
+    card_fields = {key: card.get(key, int, lo=lo, hi=hi)
+                   for key, (lo, hi) in OPENLOG_KEYS.items() if key in card.table}
+    card.used.update(OPENLOG_KEYS)
+    card.finish()
     imperfections = _imperfections(source, top.get("imperfections", dict, {}))
     top.finish()
     return Scenario(name=name, description=description, duration_s=duration, seed=seed,
                     sticks=sticks, pilot=pilot, disturbances=disturbances, faults=faults,
                     firmware=dict(firmware), sensor=dict(sensor), battery_soc=soc,
-                    source=source, imperfections=imperfections)
+                    openlog=card_fields, source=source, imperfections=imperfections)
 
 
 def _imperfections(source: str, table: dict[str, Any]) -> dict[str, Any]:
@@ -463,13 +479,26 @@ def _fault(source: str, i: int, table: dict[str, Any]) -> Fault:
         raise r.fail("kind", f"{kind!r} is not one of {', '.join(FAULT_KINDS)}")
     start, end = _window(r)
     rate, motor, health = 0.0, 0, 0.0
-    if kind in ("imu_corruption", "imu_byte_loss"):
+    if kind in ("imu_corruption", "imu_byte_loss", "ppm_separator_loss", "imu_binary_output"):
         rate = r.get("rate", float, lo=0.0, hi=1.0)
     if kind == "motor_failure":
         motor = r.get("motor", int, lo=1, hi=4)
         health = r.get("health", float, 0.0, lo=0.0, hi=1.0)
     r.finish()
     return Fault(kind, start, end, rate, motor, health)
+
+
+def _second_output(source: str, faults: tuple[Fault, ...], firmware: dict[str, Any]) -> None:
+    """imu_binary_output adds a 41-byte packet after each $VNYMR sentence: it needs the ASCII
+    firmware, and room on the line between sentences (at most 50 per second)."""
+    for i, f in enumerate(faults):
+        if f.kind != "imu_binary_output":
+            continue
+        settings = FirmwareSettings.load().with_overrides(**firmware)
+        if settings.imu_format != "ascii" or settings.imu_rate_hz > 50:
+            raise ScenarioError(f"{source}: faults[{i}].kind: imu_binary_output needs "
+                                f"firmware.imu_format = \"ascii\" at imu_rate_hz <= 50 (got "
+                                f"{settings.imu_format} at {settings.imu_rate_hz} Hz)")
 
 
 def _firmware(source: str, table: dict[str, Any]) -> FirmwareSettings:

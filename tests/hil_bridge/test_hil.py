@@ -15,12 +15,14 @@ import subprocess
 import sys
 import threading
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import pytest
 
 from hil_bridge.capture import read_capture
 from hil_bridge.ports import PtyPair
+from tests.tools.traces import read_vcd, uart_bytes
 from tools.cli import main
 from tools.hil import log_records
 
@@ -75,22 +77,91 @@ def _same_traffic(tmp: Path) -> None:
     assert board_records[first:first + len(pc_records)] == pc_records
 
 
+def _stalled(out: Path) -> str | None:
+    """Why a real-time run says nothing of the bridge: the PC side was held up longer than
+    the firmware's IMU timeout (a loaded machine), so the board rightly saw its IMU lost."""
+    link = json.loads((out / "link.json").read_text())
+    if link["longest_send_gap_ms"] > link["imu_timeout_ms"]:
+        return (f"this machine held the PC side up {link['longest_send_gap_ms']:.0f} ms, over "
+                f"the firmware's {link['imu_timeout_ms']} ms IMU timeout")
+    return None
+
+
+def _in_real_time(fly: Callable[[Path], Path], tmp: Path) -> Path:
+    """Fly once (into a folder whose pc/ the PC side writes), and once more if the machine
+    stalled the first run past the IMU timeout; skip (saying why) only if it stalled both: a
+    closed loop in real time needs the time."""
+    why = None
+    for attempt in ("a", "b"):
+        out = fly(tmp / attempt)
+        why = _stalled(out / "pc")
+        if why is None:
+            return out
+    pytest.skip(f"{why}, twice")
+
+
 def test_board_on_a_pty_and_hil_fly_a_closed_loop_hover(tmp_path):
-    board, uart, radio = _board_pty(tmp_path, 120)
-    hil = subprocess.run([sys.executable, "-m", "tools", "hil", "--port", uart, "--pctx", radio,
-                          "--duration", "12", "--out", str(tmp_path / "pc"),
-                          "--record", str(tmp_path / "pc.capture")],
-                         cwd=ROOT, capture_output=True, text=True, timeout=120)
-    assert hil.returncode == 0, hil.stderr
-    _stop(board)
-    _climbs_and_holds(tmp_path / "pc", hold_from_s=8.0)
-    _same_traffic(tmp_path)
-    link = json.loads((tmp_path / "pc" / "link.json").read_text())
+    def fly(tmp: Path) -> Path:
+        tmp.mkdir()
+        board, uart, radio = _board_pty(tmp, 120)
+        hil = subprocess.run([sys.executable, "-m", "tools", "hil", "--port", uart, "--pctx",
+                              radio, "--duration", "12", "--out", str(tmp / "pc"),
+                              "--record", str(tmp / "pc.capture")],
+                             cwd=ROOT, capture_output=True, text=True, timeout=120)
+        assert hil.returncode == 0, hil.stderr
+        _stop(board)
+        return tmp
+
+    tmp = _in_real_time(fly, tmp_path)
+    _climbs_and_holds(tmp / "pc", hold_from_s=8.0)
+    _same_traffic(tmp)
+    link = json.loads((tmp / "pc" / "link.json").read_text())
     assert link["records_received"] > 300 and link["crc_failures"] == 0
     assert link["latency_ms"]["count"] > 300 and link["port_gaps_s"] == []
     assert link["cpu_share"] < 0.9, "it sleeps between steps instead of spinning"
-    cards = [p.name for p in (tmp_path / "pc" / "sd").iterdir()]
+    cards = [p.name for p in (tmp / "pc" / "sd").iterdir()]
     assert "LOG00000.TXT" in cards and "CONFIG.TXT" in cards
+
+
+def _bytes_in(times, data, start_ns, end_ns, baud):
+    """The bytes whose whole frame (start bit to stop bit, ending at its stamp) is inside the
+    window, as a UART reading only the window's waveform gets them (tests/tools/traces.py)."""
+    frame_ns = int(10e9 // baud)  # whole ns, as the trace draws a frame (hil_bridge/trace.py)
+    return [b for t, b in zip(times, data, strict=True)
+            if start_ns <= t - frame_ns and t <= end_ns]
+
+
+def test_board_and_hil_trace_their_wires(tmp_path):
+    """`--trace` on both sides: the PC's VN-100 line carries the packets it sent, the board's
+    RXD and TXD what its capture holds; the board's trace has the firmware's markers, the PC's
+    (whose CPU is the board) the board's PWM pins as its log records set them and the ESCs."""
+    board = _kaylion("board", "--pty", "--duration", "5", "--record", str(tmp_path / "b.capture"),
+                     "--trace", str(tmp_path / "b.vcd"), "--trace-window", "2:4")
+    uart = board.stdout.readline().split()[1]
+    radio = board.stdout.readline().split()[1]
+    hil = subprocess.run([sys.executable, "-m", "tools", "hil", "--port", uart, "--pctx", radio,
+                          "--duration", "3.5", "--record", str(tmp_path / "pc.capture"),
+                          "--trace", str(tmp_path / "h.vcd"), "--trace-window", "2:3"],
+                         cwd=ROOT, capture_output=True, text=True, timeout=120)
+    assert hil.returncode == 0, hil.stderr
+    assert "trace: " in hil.stdout and "2.000..3.000 s" in hil.stdout
+    board.wait(timeout=60)
+    assert board.returncode == 0, board.stderr.read()
+    pc_vcd, board_vcd = read_vcd(tmp_path / "h.vcd"), read_vcd(tmp_path / "b.vcd")
+    assert {"vn100_tx", "board_txd", "board_oc0a", "esc4_gate"} <= set(pc_vcd.pins)
+    assert "avr_tick" not in pc_vcd.pins
+    assert {"avr_rxd", "avr_txd", "rx31d_ppm", "avr_oc2b", "avr_tick", "avr_isr",
+            "avr_armed"} <= set(board_vcd.pins)
+    window = (2_000_000_000 + 5_000_000, 3_000_000_000 - 5_000_000)
+    sent = _bytes_in(*read_capture(tmp_path / "pc.capture").stream("tx"), *window, 115200)
+    traced = [b for _t, b in uart_bytes(pc_vcd.pins["vn100_tx"], 115200, *window)]
+    assert len(sent) > 6_000 and traced == sent
+    captured = read_capture(tmp_path / "b.capture")
+    window = (2_000_000_000 + 5_000_000, 4_000_000_000 - 5_000_000)
+    for pin, direction, baud in (("avr_rxd", "rx", 115200), ("avr_txd", "tx", 8e6 / 72)):
+        want = _bytes_in(*captured.stream(direction), *window, baud)
+        got = [b for _t, b in uart_bytes(board_vcd.pins[pin], baud, *window)]
+        assert got == want, pin
 
 
 class Relay:
@@ -138,25 +209,30 @@ class Relay:
 
 
 def test_the_same_flight_over_socket_urls_on_loopback(tmp_path):
-    relay = Relay(pairs=2)
-    p = relay.ports
-    try:
-        board = _kaylion("board", "--port", f"socket://127.0.0.1:{p[0]}",
-                         "--radio", f"socket://127.0.0.1:{p[2]}", "--duration", "120",
-                         "--record", str(tmp_path / "board.capture"))
-        time.sleep(1.0)
-        hil = subprocess.run([sys.executable, "-m", "tools", "hil", "--port",
-                              f"socket://127.0.0.1:{p[1]}", "--pctx",
-                              f"socket://127.0.0.1:{p[3]}", "--duration", "11",
-                              "--out", str(tmp_path / "pc"), "--record",
-                              str(tmp_path / "pc.capture")],
-                             cwd=ROOT, capture_output=True, text=True, timeout=120)
-        assert hil.returncode == 0, hil.stderr
-        _stop(board)
-    finally:
-        relay.close()
-    _climbs_and_holds(tmp_path / "pc", hold_from_s=8.0)
-    _same_traffic(tmp_path)
+    def fly(tmp: Path) -> Path:
+        tmp.mkdir()
+        relay = Relay(pairs=2)
+        p = relay.ports
+        try:
+            board = _kaylion("board", "--port", f"socket://127.0.0.1:{p[0]}",
+                             "--radio", f"socket://127.0.0.1:{p[2]}", "--duration", "120",
+                             "--record", str(tmp / "board.capture"))
+            time.sleep(1.0)
+            hil = subprocess.run([sys.executable, "-m", "tools", "hil", "--port",
+                                  f"socket://127.0.0.1:{p[1]}", "--pctx",
+                                  f"socket://127.0.0.1:{p[3]}", "--duration", "11",
+                                  "--out", str(tmp / "pc"), "--record",
+                                  str(tmp / "pc.capture")],
+                                 cwd=ROOT, capture_output=True, text=True, timeout=120)
+            assert hil.returncode == 0, hil.stderr
+            _stop(board)
+        finally:
+            relay.close()
+        return tmp
+
+    tmp = _in_real_time(fly, tmp_path)
+    _climbs_and_holds(tmp / "pc", hold_from_s=8.0)
+    _same_traffic(tmp)
 
 
 def test_a_pulled_cable_is_a_gap_and_the_bridge_reconnects(tmp_path):
