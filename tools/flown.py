@@ -71,13 +71,16 @@ class Flown:
 
 def _table(rows: list[tuple[float, ...]], columns: tuple[str, ...], kind: str) -> np.ndarray:
     """Rows in memory as the structured array their CSV file reads as (tools/tables.py): `t`
-    float64, the other columns `kind`; as many columns as a row has."""
+    float64, the other columns `kind`, rounded to the nearest integer for an integer kind (as
+    the receiver rounds the stick widths, and sticks.csv holds them); as many columns as a row
+    has."""
     names = columns[:len(rows[0])] if rows else columns
     out = np.zeros(len(rows), dtype=[(c, "<f8" if c == "t" else kind) for c in names])
     if rows:
         table = np.array(rows, dtype=np.float64)
+        rounds = np.dtype(kind).kind in "iu"
         for i, name in enumerate(names):
-            out[name] = table[:, i]
+            out[name] = np.round(table[:, i]) if rounds and name != "t" else table[:, i]
     return out
 
 

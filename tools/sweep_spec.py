@@ -45,6 +45,8 @@ from typing import Any
 import numpy as np
 
 import plant
+from firmware_model import FirmwareModelError
+from firmware_model.settings import FirmwareSettings
 from tools.scenario import ScenarioError, load_scenario, scenario_source
 from tools.toml_write import dumps
 
@@ -144,6 +146,16 @@ def load_spec(path: str | Path) -> SweepSpec:
         load_scenario(spec.scenario)
     except ScenarioError as err:
         raise _fail(src, "scenario", str(err)) from None
+    if spec.firmware is not None:
+        try:
+            FirmwareSettings.load(spec.firmware)
+        except FirmwareModelError as err:
+            raise _fail(src, "firmware", str(err)) from None
+    if spec.vehicle is not None:
+        try:
+            plant.load_vehicle(spec.vehicle)
+        except plant.PlantError as err:
+            raise _fail(src, "vehicle", str(err)) from None
     return spec
 
 

@@ -126,6 +126,8 @@ seed = { integers = [1, 100] }
     ("[axes]\nseed = { uniform = [1, 2] }\n", "random draws need mode"),
     ("scenario = \"nope\"\n", "no built-in scenario named 'nope'"),
     ("[axes]\n\"vehicle.rigid_body.mass\" = [0.03]\n", "no [rigid_body] mass"),
+    ("firmware = \"none.toml\"\n", "firmware: "),
+    ("vehicle = \"none.toml\"\n", "vehicle: "),
 ])
 def test_bad_spec_is_one_line(tmp_path, capsys, text, needle):
     path = tmp_path / "bad.toml"
