@@ -106,13 +106,18 @@ def _common_times(recorded: dict[str, np.ndarray], simulated: dict[str, np.ndarr
 
 
 def compare_series(recorded: dict[str, np.ndarray], simulated: dict[str, np.ndarray],
-                   channels: tuple[tuple[str, str], ...] = CHANNELS
+                   channels: tuple[tuple[str, str], ...] = CHANNELS,
+                   span: tuple[float, float] | None = None
                    ) -> tuple[np.ndarray, dict[str, tuple[np.ndarray, np.ndarray]],
                               list[ChannelFit]]:
     """(the common times, {channel: (recorded, simulated)} on them, the fit of each channel
-    both logs have)."""
+    both logs have), over `span` (s) when given."""
     rec, sim = _derived(recorded), _derived(simulated)
     t = _common_times(rec, sim)
+    if span is not None:
+        t = t[(t >= span[0]) & (t <= span[1])]
+        if len(t) < 2:
+            raise LogToolError(f"--span: {len(t)} records in {span[0]:g}-{span[1]:g} s")
     dt = float(np.median(np.diff(t)))
     pairs: dict[str, tuple[np.ndarray, np.ndarray]] = {}
     fits: list[ChannelFit] = []

@@ -1,4 +1,5 @@
-"""`kaylion compare LOG_OR_DIR SIM_DIR [--plot F.png] [--chirp STICK[:OUTPUT]] [--json]`: how
+"""`kaylion compare LOG_OR_DIR SIM_DIR [--span T0:T1] [--plot F.png] [--chirp STICK[:OUTPUT]]
+[--json]`: how
 well a simulated flight reproduces a recorded one (tools/compare.py: per-channel RMS error,
 variance accounted for, correlation and delay; with a chirp, the frequency response and
 bandwidth of both).
@@ -29,6 +30,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("recorded", help="the recorded flight: a card folder or a flight folder")
     p.add_argument("simulated", help="the simulated flight's folder (or its card)")
     p.add_argument("--plot", type=Path, default=None, help="write the overlay plot (PNG)")
+    p.add_argument("--span", default=None, metavar="T0:T1",
+                   help="compare the records from T0 to T1 s only (default: all both have)")
     p.add_argument("--chirp", default=None, metavar="STICK[:OUTPUT]",
                    help="estimate the frequency response to a chirp on STICK (ail, ele, rud, "
                    "thr), of OUTPUT (default roll, pitch, r, m_mean)")
@@ -42,7 +45,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     recorded = card_series(args.recorded)
     simulated = card_series(args.simulated)
-    t, pairs, fits = compare_series(recorded, simulated)
+    t, pairs, fits = compare_series(recorded, simulated, span=_window(args.span, "--span"))
     report: dict = {"recorded": str(args.recorded), "simulated": str(args.simulated),
                     "seconds": float(t[-1] - t[0]), "samples": len(t),
                     "channels": [f.as_dict() for f in fits]}
@@ -50,7 +53,7 @@ def run(args: argparse.Namespace) -> int:
     if args.chirp:
         stick, _, output = args.chirp.partition(":")
         chirp = chirp_response(recorded, simulated, stick, output or None,
-                               window=_window(args.window))
+                               window=_window(args.window, "--window"))
         report["chirp"] = chirp.summary()
     if args.plot is not None:
         _overlay(args.plot, t, pairs, fits)
@@ -80,15 +83,15 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-def _window(text: str | None) -> tuple[float, float] | None:
+def _window(text: str | None, option: str) -> tuple[float, float] | None:
     if text is None:
         return None
     try:
         t0, t1 = (float(v) for v in text.split(":"))
     except ValueError:
-        raise UsageError(f"--window: expected T0:T1 in seconds, got {text!r}") from None
+        raise UsageError(f"{option}: expected T0:T1 in seconds, got {text!r}") from None
     if not t0 < t1:
-        raise UsageError(f"--window: T0 must be before T1, got {text!r}")
+        raise UsageError(f"{option}: T0 must be before T1, got {text!r}")
     return t0, t1
 
 

@@ -89,6 +89,11 @@ def test_altered_gains_show_the_difference(recorded, tmp_path, capsys):
     assert fits["u_roll"]["vaf_pct"] < 99.0
     assert fits["roll"]["rms"] > 0.0
     assert (tmp_path / "o.png").stat().st_size > 10_000
+    # on the ground (arming, before the lift-off) the vehicle sits the same in both flights,
+    # while the roll PID's P term already answers the same attitude error with its other Kp
+    still = _fits(_report(capsys, str(recorded), str(altered), "--span", "0:3"))
+    assert still["roll"]["rms"] == 0.0 and still["pitch"]["rms"] == 0.0
+    assert still["u_roll"]["rms"] > 0.0 and still["u_pitch"]["rms"] == 0.0
 
 
 def test_chirp_response_and_bandwidth(tmp_path, capsys):
