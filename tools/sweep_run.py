@@ -14,7 +14,7 @@ the air, the settling time after the first disturbance (tools/results.py
 `disturbance_settling`: within 1 deg of the trim and 0.1 rad/s, for good until the descent),
 the RMS height error against the ground station's target while it is above 0.5 m, the log
 records lost (dropped in the TX ring plus missing on the card), the firmware's overruns and the
-cycle budget's margin at the worst tick.
+cycle budget's margin at the worst tick, and the time in the air (above 5 cm: an endurance).
 """
 
 from __future__ import annotations
@@ -31,7 +31,8 @@ __all__ = ["FlightTask", "fly_task", "run_tasks", "ROW_FIGURES", "card_digest",
            "require_sweep_extra"]
 
 ROW_FIGURES = ("crash", "crash_t_s", "max_tilt_deg", "settle_s", "height_error_m",
-               "records_lost", "overruns", "budget_margin_pct", "simulated_s", "card_sha256")
+               "records_lost", "overruns", "budget_margin_pct", "airborne_s", "simulated_s",
+               "card_sha256")
 
 
 @dataclass(frozen=True)
@@ -110,6 +111,7 @@ def fly_task(task: FlightTask) -> dict[str, Any]:
         "records_lost": int(report["log_records_dropped"] + fl["card_missing_records"]),
         "overruns": int(loop["overruns"]),
         "budget_margin_pct": 100.0 * (1.0 - worst / loop["cycles_budget"]),
+        "airborne_s": float(fl["airborne_s"]),
         "simulated_s": seconds,
         "card_sha256": card_digest(result.card),
         "_wall_s": wall,

@@ -28,6 +28,13 @@ disturbance of that kind the scenario has; `scale` multiplies a disturbance's ve
 own scenario TOML (and vehicle TOML, when a vehicle axis is swept), which are checked as any
 scenario or vehicle file is before anything flies: a bad value is one `SweepError` line naming
 the spec, the axis and the flight.
+
+A vehicle file's two fitted values are fitted again for each flight's file when it is loaded
+(plant/calibration.py): delta* to the 16 g full-throttle thrust, and the battery's usable
+capacity to the 8-minute hover at that file's own mass and constants. So a sweep of
+`vehicle.rigid_body.m` flies vehicles that each hover 8 minutes at their mass, not the KayLion
+carrying more; endurance against mass needs that fit held, which the vehicle file cannot yet
+say.
 """
 
 from __future__ import annotations
