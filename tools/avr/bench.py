@@ -25,9 +25,13 @@ from dataclasses import dataclass
 from pathlib import Path
 
 BENCH_DIR = Path(__file__).resolve().parent
+# The firmware's own C (the kernels the benches measure, and the whole flight firmware built
+# from them): a folder of its own, apart from this bench scaffolding.
+FIRMWARE_DIR = BENCH_DIR.parent / "avr_firmware"
 RUNNER_SOURCE = BENCH_DIR / "simavr_runner.c"
 PROFILE_SOURCE = BENCH_DIR / "simavr_profile.c"
 RUNNER_SETUP = BENCH_DIR / "simavr_bench_setup.h"  # shared by both runners
+BOARD_SOURCE = BENCH_DIR / "simavr_board.c"  # the whole flight binary as a board (lockstep)
 SIMAVR_INCLUDE = Path("/usr/include/simavr")
 AVR_LIBC_IO_H = Path("/usr/lib/avr/include/avr/io.h")
 INSTALL_HINT = "apt-get install -y gcc-avr avr-libc binutils-avr simavr libsimavr-dev gcc"
@@ -114,11 +118,18 @@ def build_runner(build_dir: Path, source: Path = RUNNER_SOURCE) -> Path:
     runner = build_dir / f"{source.stem}-{digest}"
     if not runner.exists():
         _run(
-            ["cc", "-O2", f"-I{SIMAVR_INCLUDE}", f"-I{BENCH_DIR}", "-o", str(runner), str(source),
+            ["cc", "-O2", "-Wall", f"-I{SIMAVR_INCLUDE}", f"-I{BENCH_DIR}", "-o", str(runner), str(source),
              "-lsimavr"],
             f"building {source.name}",
         )
     return runner
+
+
+def source_path(name: str) -> Path:
+    """A bench source by file name: the bench's own (tools/avr/) or the firmware's
+    (tools/avr_firmware/, the kl_* kernels)."""
+    own = BENCH_DIR / name
+    return own if own.exists() else FIRMWARE_DIR / name
 
 
 def build_kernel(
@@ -138,9 +149,9 @@ def build_kernel(
     build_dir.mkdir(parents=True, exist_ok=True)
     flags = [f"-D{k}={v}" for k, v in (defines or {}).items()]
     cmd = ["avr-gcc", "-Os", f"-mmcu={mcu}", f"-DF_CPU={f_cpu_hz}UL", "-std=gnu99", "-Wall",
-           f"-I{BENCH_DIR}", *flags]
+           f"-I{BENCH_DIR}", f"-I{FIRMWARE_DIR}", *flags]
     h = hashlib.sha256("\0".join(cmd + [str(s) for s in sources]).encode())
-    for dep in [*sources, *sorted(BENCH_DIR.glob("*.h"))]:
+    for dep in [*sources, *sorted(BENCH_DIR.glob("*.h")), *sorted(FIRMWARE_DIR.glob("*.h"))]:
         h.update(Path(dep).read_bytes())
     elf = build_dir / f"{name}-{h.hexdigest()[:12]}.elf"
     if not elf.exists():

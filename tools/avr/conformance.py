@@ -64,12 +64,12 @@ from firmware_model.settings import load_settings
 from firmware_model.vn100_rx import Vn100BinaryReceiver
 from protocols.logrecord import DEFAULT_LAYOUT
 from tools.avr.bench import (
-    BENCH_DIR,
     AvrBenchError,
     ProfileLine,
     missing_tools,
     profile_kernel,
     run_bench,
+    source_path,
 )
 
 REPO_ROOT = Path(__file__).resolve().parents[2]
@@ -531,7 +531,7 @@ class Kernel:
     """
 
     name: str
-    sources: tuple[str, ...]  # under tools/avr/
+    sources: tuple[str, ...]  # file names: the bench's (tools/avr/), the kernel's (tools/avr_firmware/)
     encode: Callable[[Any], bytes]
     model: Callable[[CostTable], Callable[[Any], tuple[bytes, int, str]]]
     generate: Callable[[np.random.Generator, int], list[Any]]
@@ -716,7 +716,7 @@ def run_conformance(kernel: Kernel, vectors: Sequence[Any], build_dir: Path,
         raise ConformanceError(f"{kernel.name}: at most 65535 vectors per run (u16 count)")
     table = costs if costs is not None else CostTable.load()
     payload = struct.pack("<H", len(vectors)) + b"".join(kernel.encode(v) for v in vectors)
-    run = run_bench([BENCH_DIR / s for s in kernel.sources], build_dir, f"kl_{kernel.name}",
+    run = run_bench([source_path(s) for s in kernel.sources], build_dir, f"kl_{kernel.name}",
                     payload, expect=len(vectors), defines=dict(kernel.defines))
     added = dict(kernel.added_cycles)
     model = kernel.model(table)
@@ -808,7 +808,7 @@ def profile_totals(kernel: Kernel, vectors: Sequence[Any], build_dir: Path
     """
     payload = struct.pack("<H", len(vectors)) + b"".join(kernel.encode(v) for v in vectors)
     lines: list[ProfileLine] = profile_kernel(
-        [BENCH_DIR / s for s in kernel.sources], build_dir, f"kl_{kernel.name}_prof", payload,
+        [source_path(s) for s in kernel.sources], build_dir, f"kl_{kernel.name}_prof", payload,
         defines=dict(kernel.defines))
     by_fn: dict[str, dict[str, int]] = {}
     for ln in lines:

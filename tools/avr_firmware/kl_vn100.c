@@ -17,11 +17,11 @@
 
 #define SYNC 0xFA
 #define HEADER_END 4 /* sync + groups + 2 field bytes */
-#define YPR_OFFSET 4
-#define RATE_OFFSET 16
-#define ACCEL_OFFSET 28
+#define YPR_OFFSET KL_VN_YPR_OFFSET
+#define RATE_OFFSET KL_VN_RATE_OFFSET
+#define ACCEL_OFFSET KL_VN_ACCEL_OFFSET
 
-static const uint8_t header[HEADER_END - 1] = {0x01, 0x28, 0x01};
+static const uint8_t header[HEADER_END - 1] = KL_VN_HEADER;
 static uint8_t buf[KL_VN_PACKET_LEN];
 static uint8_t held;    /* bytes in buf (buf[0] is a sync byte once checked > 0) */
 static uint8_t checked; /* bytes of buf already examined */
@@ -62,9 +62,11 @@ static void decode(void)
     kl_vn_sample.p = to_fixed(buf + RATE_OFFSET, 1000.0f);
     kl_vn_sample.q = to_fixed(buf + RATE_OFFSET + 4, 1000.0f);
     kl_vn_sample.r = to_fixed(buf + RATE_OFFSET + 8, 1000.0f);
+#if ACCEL_OFFSET >= 0
     kl_vn_sample.ax = to_fixed(buf + ACCEL_OFFSET, 100.0f);
     kl_vn_sample.ay = to_fixed(buf + ACCEL_OFFSET + 4, 100.0f);
     kl_vn_sample.az = to_fixed(buf + ACCEL_OFFSET + 8, 100.0f);
+#endif
 }
 
 /* Drop buf[0] (a non-sync byte, or the sync byte of a failed packet) and examine again. */

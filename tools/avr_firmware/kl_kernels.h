@@ -12,6 +12,12 @@
 
 #include <stdint.h>
 
+#ifdef KL_FIRMWARE
+/* The flight firmware build: the constants generated from kaylion_firmware.toml
+ * (tools/avr/firmware.py). The benches pass theirs with -D, or take the defaults below. */
+#include "kl_settings.h"
+#endif
+
 /* A compiler barrier: keeps memory accesses on their side of a bench marker. */
 #define KL_BARRIER() __asm__ __volatile__("" ::: "memory")
 
@@ -97,8 +103,15 @@ void kl_log_text(const kl_log_rec_t *r);
 void kl_log_bin(const kl_log_rec_t *r);
 
 /* ---- VN-100 binary packet receiver (firmware_model/vn100_rx.py Vn100BinaryReceiver) ---- */
-/* Common group 0x01, fields 0x0128 (YawPitchRoll | AngularRate | Accel): 42-byte packet. */
+/* Common group 0x01, fields 0x0128 (YawPitchRoll | AngularRate | Accel): 42-byte packet, the
+ * defaults; the firmware build takes the configured output's layout from kl_settings.h. */
+#ifndef KL_VN_PACKET_LEN
 #define KL_VN_PACKET_LEN 42
+#define KL_VN_HEADER {0x01, 0x28, 0x01}
+#define KL_VN_YPR_OFFSET 4
+#define KL_VN_RATE_OFFSET 16
+#define KL_VN_ACCEL_OFFSET 28
+#endif
 typedef struct {
     int16_t yaw, pitch, roll; /* cdeg */
     int16_t p, q, r;          /* mrad/s */

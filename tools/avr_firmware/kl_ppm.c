@@ -2,8 +2,8 @@
  * PPM decoder: the C twin of firmware_model/ppm_decoder.py (WIRE_FORMATS §3, Betaflight rule:
  * a period above SYNC_TICKS is the frame gap, a frame is accepted with exactly 7 pulses each
  * inside (MIN_TICKS, MAX_TICKS) exclusive). TIMER1_CAPT is the ISR part, kl_ppm_poll the
- * main-loop part. Configuration: F_CPU 8 MHz, Timer1 prescaler 8 (1 tick = 1 us), the
- * defaults of kaylion_firmware.toml [ppm].
+ * main-loop part. Configuration: the defaults are F_CPU 8 MHz, Timer1 prescaler 8 (1 tick =
+ * 1 us) and kaylion_firmware.toml's [ppm]; the firmware build takes them from kl_settings.h.
  */
 #include <avr/interrupt.h>
 #include <avr/io.h>
@@ -24,7 +24,9 @@
 #ifndef LOSS_TICKS
 #define LOSS_TICKS 100000UL /* 100 ms */
 #endif
+#ifndef TICKS_TO_US
 #define TICKS_TO_US(t) (t)   /* 8 MHz / 8: one tick is one microsecond */
+#endif
 
 volatile kl_ppm_isr_t kl_ppm_isr;
 kl_ppm_main_t kl_ppm_main;
