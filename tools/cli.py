@@ -14,6 +14,7 @@ from firmware_model import FirmwareModelError
 from hil_bridge import BridgeError
 from plant import PlantError
 from protocols import ProtocolError
+from tools.avr.firmware import FirmwareBuildError
 from tools.card import LogToolError
 from tools.errors import InputFileError, UsageError
 from tools.scenario import ScenarioError
@@ -27,11 +28,12 @@ SUBCOMMAND_MODULES = (
     "tools.results_cmd",
     "tools.log_cmd",
     "tools.hil_cmd",
+    "tools.firmware_cmd",
 )
 
 # What a user may fix by editing an input: one clear line and this exit code.
 USER_ERRORS = (PlantError, ProtocolError, FirmwareModelError, BridgeError, ScenarioError,
-               LogToolError, UsageError, InputFileError, OSError)
+               LogToolError, UsageError, InputFileError, FirmwareBuildError, OSError)
 EXIT_USER_ERROR = 2
 
 
