@@ -23,7 +23,7 @@ from firmware_model.sram import sram_usage
 from protocols.ppm import RX31D_FORMAT, encode_stream
 from protocols.vn100 import build_ascii, build_binary
 
-__all__ = ["budget_report", "feed_synthetic_flight", "format_report"]
+__all__ = ["budget_report", "binary_budget_report", "feed_synthetic_flight", "format_report"]
 
 ARM_SECONDS = 1.5
 HOVER_US = 1500
@@ -96,6 +96,13 @@ def feed_synthetic_flight(firmware: FlightFirmware, seconds: float) -> dict[str,
     return {"imu_packets": k, "imu_packet_bytes": packet_len, "ppm_frames": n_frames}
 
 
+def _settings_summary(s: FirmwareSettings) -> dict[str, Any]:
+    """The settings a budget depends on most, for the report's reader."""
+    return {"f_cpu_hz": s.f_cpu_hz, "baud": s.baud, "loop_hz": s.loop_hz, "pacing": s.pacing,
+            "imu_format": s.imu_format, "imu_rate_hz": s.imu_rate_hz, "log_form": s.log_form,
+            "log_decimation": s.log_decimation}
+
+
 def _stats(values: list[int]) -> dict[str, float]:
     if not values:
         return {"mean": 0.0, "max": 0}
@@ -147,9 +154,7 @@ def budget_report(firmware: FlightFirmware, seconds: float) -> dict[str, Any]:
                         f"(+{sram.total - sram.capacity} B)")
     ic = firmware.interrupts
     return {
-        "settings": {"f_cpu_hz": s.f_cpu_hz, "baud": s.baud, "loop_hz": s.loop_hz,
-                     "pacing": s.pacing, "imu_format": s.imu_format, "imu_rate_hz": s.imu_rate_hz,
-                     "log_form": s.log_form, "log_decimation": s.log_decimation},
+        "settings": _settings_summary(s),
         "seconds": seconds,
         "loop": {
             "cycles_budget": budget,
@@ -194,6 +199,62 @@ def budget_report(firmware: FlightFirmware, seconds: float) -> dict[str, Any]:
         "sram_bytes": sram.total,
         "sram_capacity": sram.capacity,
         "sram_items": {item.name: item.bytes for item in sram.items},
+        "fits": not problems,
+        "problems": problems,
+    }
+
+
+def binary_budget_report(cpu: Any, seconds: float) -> dict[str, Any]:
+    """The budget of the flight binary flown on simavr (hil_bridge/simavr.py, finished): each
+    tick's cycles per task as the binary's task markers bracket them, its ISR load, what it
+    counted in RAM, and its flash, static SRAM and deepest stack. The keys are
+    `budget_report`'s where the binary has the figure."""
+    s = cpu.settings
+    final = cpu.final if cpu.final is not None else cpu.finish()
+    ticks = cpu.ticks
+    budget = cpu.period_cycles
+    per_task = {task: _stats([getattr(t, task) for t in ticks]) for task in TASKS}
+    per_task["isr"] = _stats([t.isr for t in ticks])
+    totals = [t.work_cycles + t.isr for t in ticks]
+    loop_max = max(totals) if totals else 0
+    elapsed = cpu.now
+    c = cpu.counters
+    image = getattr(cpu, "image", None)
+    problems = []
+    if loop_max > budget or cpu.overruns:
+        problems.append(f"loop: worst tick {loop_max} cycles against a budget of {budget} "
+                        f"({100 * (loop_max - budget) / budget:+.1f} %), {cpu.overruns} overruns")
+    sram_used = (image.sram_static_bytes if image else 0) + final["stack_bytes"]
+    if sram_used > 2048:
+        problems.append(f"sram: {sram_used} B used of 2048 B")
+    return {
+        "board": "simavr",
+        "settings": _settings_summary(s),
+        "seconds": seconds,
+        "loop": {
+            "cycles_budget": budget,
+            "cycles_mean": sum(totals) / len(totals) if totals else 0.0,
+            "cycles_max": loop_max,
+            "overruns": cpu.overruns,
+            "missed_ticks": final["missed_ticks"],
+            "ticks": len(ticks),
+            "per_task": per_task,
+            "cpu_load_pct": 100 * (sum(t.work_cycles for t in ticks) + c.isr_cycles) / elapsed
+            if elapsed else 0.0,
+        },
+        "isr": {"load_pct": 100 * c.isr_cycles / elapsed if elapsed else 0.0},
+        "uart": {"rx_overruns_dor": c.rx_dor, "tx_bytes": cpu.tx_bytes,
+                 "log_records": final["log_records"], "log_records_dropped": final["log_dropped"]},
+        "imu": {"good": final["imu_good"], "crc_failures": final["imu_crc_failures"],
+                "bytes_skipped": final["imu_bytes_skipped"]},
+        "binary": {
+            "elf": str(cpu.elf), "flash_bytes": image.flash_bytes if image else None,
+            "sram_static_bytes": image.sram_static_bytes if image else None,
+            "stack_bytes": final["stack_bytes"],
+            "simulated_mhz": elapsed / cpu.wall_s / 1e6 if cpu.wall_s else None,
+            "real_time_factor": seconds / cpu.wall_s if cpu.wall_s else None,
+            "capture_overwrites": c.capture_overwrites, "late_inputs": c.late_inputs,
+        },
         "fits": not problems,
         "problems": problems,
     }

@@ -9,6 +9,10 @@ hil_bridge/loop.py flies them in steps of `plant_dt_ns` (5 ms by default). Every
 draws from one numpy Generator seeded by the scenario (or `--seed`), so a scenario and seed give
 the same card bytes and truth every time.
 
+The flight CPU is the firmware model (`board="model"`) or the flight firmware's binary built
+with avr-gcc and run on simavr in its place (`board="simavr"`, tools/avr/board.py): the same
+wires, the same calls.
+
 `Flight(...).run()` returns a `FlightResult`: the card as a card reader sees it, the truth
 rows, the stick frames that reached the receiver, and the vehicle with every component and
 wire, for the reports. `clock=ComponentClock()` times each component for `kaylion bench`.
@@ -28,6 +32,7 @@ from firmware_model.flight_firmware import FlightFirmware
 from firmware_model.openlog_firmware import OpenLogDevice, SdCard, SdTiming
 from firmware_model.settings import FirmwareSettings
 from firmware_model.uart_sampling import SenderBaud
+from firmware_model.usart import usart_setting_for
 from hil_bridge.airframe import Disturbance, MotorFailure
 from hil_bridge.faults import FaultWindow, RadioLinkLoss, UartByteFaults
 from hil_bridge.kaylion import KayLion, wire_kaylion
@@ -40,7 +45,7 @@ from plant.simulator import TRUTH_COLUMNS, Plant
 from protocols import openlog, ppm
 from tools.scenario import CHANNELS, FIRMWARE_CHANNELS, REST_US, Scenario, ScenarioError
 
-__all__ = ["Flight", "FlightResult", "ComponentClock", "DEFAULT_PLANT_RATE_HZ"]
+__all__ = ["Flight", "FlightResult", "ComponentClock", "DEFAULT_PLANT_RATE_HZ", "BOARDS"]
 
 NS_PER_S: Final = 1_000_000_000
 # The plant's step, matched to its dynamics: the fastest are the motors (t_m = 82 ms) and the
@@ -50,6 +55,7 @@ NS_PER_S: Final = 1_000_000_000
 DEFAULT_PLANT_RATE_HZ: Final = 200
 TRUTH_RATE_HZ: Final = 100
 FIRMWARE_CHANNEL_NAMES: Final = dict(zip(FIRMWARE_CHANNELS, CHANNELS, strict=True))
+BOARDS: Final = ("model", "simavr")  # what runs the flight firmware (module docstring)
 
 
 @dataclass
@@ -62,7 +68,7 @@ class FlightResult:
     truth_columns: tuple[str, ...]
     sticks: list[tuple[float, ...]]  # (t_s, widths...) per PPM frame the receiver got
     vehicle: KayLion
-    firmware: FlightFirmware
+    firmware: Any  # FlightFirmware, or the binary (hil_bridge.simavr.SimavrFlightCpu)
     openlog: OpenLogDevice
     imu_faults: UartByteFaults
     radio_loss: RadioLinkLoss
@@ -167,7 +173,10 @@ class Flight:
                  openlog_eeprom: bytearray | None = None,
                  plant_dt_ns: int = NS_PER_S // DEFAULT_PLANT_RATE_HZ,
                  vehicle_path: str | None = None, sd_timing: SdTiming | None = None,
-                 clock: ComponentClock | None = None, batch_isrs: bool = True) -> None:
+                 clock: ComponentClock | None = None, batch_isrs: bool = True,
+                 board: str = "model") -> None:
+        if board not in BOARDS:
+            raise ValueError(f"board must be one of {BOARDS}, got {board!r}")
         self.scenario = scenario
         self.seed = scenario.seed if seed is None else seed
         self.duration_ns = int(round((duration_s or scenario.duration_s) * NS_PER_S))
@@ -178,10 +187,16 @@ class Flight:
         self.rng = np.random.default_rng(self.seed)
         self.plant = Plant(self.params, dt_s=plant_dt_ns * 1e-9, soc0=scenario.battery_soc)
         self.sensor = Vn100Model(sensor_config(scenario, s), self.rng)
-        # batch_isrs=False: every ISR through the chip's arbitration one at a time, for checks
-        self.firmware = FlightFirmware(s, batch_isrs=batch_isrs)
+        self.board = board
+        if board == "simavr":
+            from tools.avr.board import simavr_flight_cpu
+
+            self.firmware: Any = simavr_flight_cpu(s)
+        else:
+            # batch_isrs=False: every ISR through the chip's arbitration one at a time, for checks
+            self.firmware = FlightFirmware(s, batch_isrs=batch_isrs)
         self.card = prepare_card(card if card is not None else SdCard(), s.baud)
-        setting = self.firmware.usart.setting
+        setting = usart_setting_for(s.f_cpu_hz, s.baud)
         tx_baud = SenderBaud.of_avr(s.f_cpu_hz, setting.ubrr, setting.u2x)
         # the only draw before the flight: OpenLog's card-stall generator's seed
         self.openlog = OpenLogDevice(self.card, tx_baud, eeprom=openlog_eeprom,
@@ -221,7 +236,11 @@ class Flight:
 
     def run(self, progress: Callable[[float], None] | None = None) -> FlightResult:
         """Fly the whole duration; the card, truth and every component."""
-        self.simulation.run(self.duration_ns, progress, self.clock)
+        try:
+            self.simulation.run(self.duration_ns, progress, self.clock)
+        finally:
+            if self.board == "simavr":
+                self.firmware.finish()
         v = self.vehicle
         return FlightResult(
             scenario=self.scenario, seed=self.seed, card=self.card.snapshot(),

@@ -16,7 +16,7 @@ import time
 from pathlib import Path
 
 from tools.errors import InputFileError, UsageError
-from tools.flight import DEFAULT_PLANT_RATE_HZ, Flight
+from tools.flight import BOARDS, DEFAULT_PLANT_RATE_HZ, Flight
 from tools.flight_files import EEPROM_FILE, read_card, read_eeprom, write_outputs
 from tools.report import flight_report, summary_lines
 from tools.scenario import SEED_MAX, builtin_scenarios, load_scenario
@@ -50,6 +50,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--vehicle", default=None, help="vehicle parameter TOML (default: KayLion)")
     p.add_argument("--plant-rate", type=int, default=DEFAULT_PLANT_RATE_HZ,
                    help=f"plant integration rate in Hz (default {DEFAULT_PLANT_RATE_HZ})")
+    p.add_argument("--board", choices=BOARDS, default="model",
+                   help="what runs the flight firmware: the model, or its C binary built with "
+                        "avr-gcc on simavr (default: model)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=run)
 
@@ -72,7 +75,7 @@ def run(args: argparse.Namespace) -> int:
     eeprom = read_eeprom(out / EEPROM_FILE)
     flight = Flight(scenario, seed=args.seed, duration_s=args.duration, card=card,
                     openlog_eeprom=eeprom, plant_dt_ns=1_000_000_000 // args.plant_rate,
-                    vehicle_path=args.vehicle)
+                    vehicle_path=args.vehicle, board=args.board)
     progress = None if args.no_progress or not sys.stderr.isatty() else _Progress(sys.stderr)
     started = time.perf_counter()
     result = flight.run(progress=progress)

@@ -9,7 +9,7 @@ from typing import Any
 
 from firmware_model.checks import FLAG_BITS, STATE_NAMES
 from protocols.logrecord import decode_card
-from tools.budget import budget_report
+from tools.budget import binary_budget_report, budget_report
 from tools.flight import FlightResult
 from tools.native import status as native_status
 from tools.outcome import find_crash, truth_array
@@ -20,7 +20,8 @@ __all__ = ["flight_report", "flight_outcome", "summary_lines"]
 def flight_report(result: FlightResult, seconds: float) -> dict[str, Any]:
     """`kaylion budget`'s report for this flight, plus each wire's losses and verdicts."""
     fw = result.firmware
-    report = budget_report(fw, seconds)
+    binary = not hasattr(fw, "imu_rx")  # the flight binary on simavr, not the model
+    report = binary_budget_report(fw, seconds) if binary else budget_report(fw, seconds)
     ol = result.openlog
     v = result.vehicle
     s = ol.stats
@@ -34,18 +35,23 @@ def flight_report(result: FlightResult, seconds: float) -> dict[str, Any]:
         "max_ring_fill": s.max_ring_fill,
     }
     report["links"] = {
-        "vn100_to_flight_cpu": _verdict(fw.usart.rx_link),
+        "vn100_to_flight_cpu": _verdict(fw.rx_link if binary else fw.usart.rx_link),
         "flight_cpu_to_openlog": _verdict(ol.link),
     }
     faults = result.imu_faults
     report["imu_link"] = {"packets": v.vn100.packets, "bytes_sent": v.vn100.bytes_sent,
                           "bytes_corrupted": faults.bytes_corrupted,
                           "bytes_dropped": faults.bytes_dropped,
-                          "bytes_misread": fw.usart.rx_misread, "late_bytes": fw.late_rx_bytes}
+                          "bytes_misread": fw.rx_misread if binary else fw.usart.rx_misread,
+                          "late_bytes": fw.counters.late_inputs if binary else fw.late_rx_bytes}
     report["ppm_link"] = {"frames": v.rx31d.frames,
                           "frames_suppressed": result.radio_loss.frames_lost}
-    report["log_records_dropped"] = fw.logger.dropped
-    report["rx_overruns"] = fw.usart.rx_dor + fw.usart.rx_ring_drops
+    if binary:
+        report["log_records_dropped"] = fw.final["log_dropped"]
+        report["rx_overruns"] = fw.counters.rx_dor
+    else:
+        report["log_records_dropped"] = fw.logger.dropped
+        report["rx_overruns"] = fw.usart.rx_dor + fw.usart.rx_ring_drops
     report["flight"] = flight_outcome(result)
     for name, v in report["links"].items():
         if not (v["data_ok"] and v["stop_ok"]):
@@ -101,6 +107,20 @@ def summary_lines(result: FlightResult, budget: dict[str, Any], wall_s: float) -
                default=0.0)
     fw = result.firmware
     ol = budget["openlog"]
+    if budget.get("board") == "simavr":
+        st, b = fw.final, budget["binary"]
+        fw_line = (f"firmware (the binary on simavr): {len(fw.ticks)} ticks, {fw.overruns} "
+                   f"overruns, ends {STATE_NAMES.get(st['state'], st['state'])}, imu good "
+                   f"{st['imu_good']} crc fail {st['imu_crc_failures']}; flash "
+                   f"{b['flash_bytes']} B, SRAM {b['sram_static_bytes']} B + stack "
+                   f"{b['stack_bytes']} B; simavr {b['simulated_mhz']:.1f} MHz")
+        log_sent, log_dropped = st["log_records"], st["log_dropped"]
+    else:
+        fw_line = (f"firmware: {len(fw.ticks)} ticks, {fw.overruns} overruns, ends "
+                   f"{STATE_NAMES.get(fw.checks.state, fw.checks.state)}, "
+                   f"imu good {fw.imu_rx.good} crc fail {fw.imu_rx.crc_failures}, "
+                   f"ppm frames {fw.ppm.frames_ok} rejected {fw.ppm.frames_rejected}")
+        log_sent, log_dropped = fw.logger.records, fw.logger.dropped
     lines = [
         f"scenario {result.scenario.name} ({result.scenario.description or 'no description'})",
         f"flew {sim_s:.1f} s simulated in {wall_s:.1f} s ({sim_s / wall_s:.1f}x real time), "
@@ -108,11 +128,8 @@ def summary_lines(result: FlightResult, budget: dict[str, Any], wall_s: float) -
         f"altitude max {max(alt, default=0.0):.2f} m, airborne {len(airborne) / 100:.1f} s, "
         f"max tilt in the air {tilt:.2f} deg, battery {truth[-1][idx['vbat']]:.2f} V "
         f"soc {100 * truth[-1][idx['soc']]:.0f} %",
-        f"firmware: {len(fw.ticks)} ticks, {fw.overruns} overruns, ends "
-        f"{STATE_NAMES.get(fw.checks.state, fw.checks.state)}, "
-        f"imu good {fw.imu_rx.good} crc fail {fw.imu_rx.crc_failures}, "
-        f"ppm frames {fw.ppm.frames_ok} rejected {fw.ppm.frames_rejected}",
-        f"log: {fw.logger.records} records sent, {fw.logger.dropped} dropped in the TX ring; "
+        fw_line,
+        f"log: {log_sent} records sent, {log_dropped} dropped in the TX ring; "
         f"OpenLog wrote {ol['recorded']} of {ol['received']} bytes to {ol['log_file']} "
         f"(ring-full {ol['dropped_ring_full']}, wrong baud {ol['dropped_wrong_baud']}, "
         f"unsynced at power-off {ol['lost_unsynced']})",
