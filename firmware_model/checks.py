@@ -66,11 +66,8 @@ class FlightChecks:
         self.rud_right = s.arm_rudder_right_us
         self.rud_left = s.arm_rudder_left_us
         self.failsafe_throttle_us = s.failsafe_throttle_us
-        c = costs.cycles
-        self.update_cycles = (
-            c("call_ret") + 12 * c("ld_st_byte") + 4 * c("cmp16") + 3 * c("cmp32")
-            + 3 * c("add32") + 8 * c("branch")
-        )
+        # one figure for every path: measured on the flight binary (costs.toml fw_checks)
+        self.update_cycles = costs.cycles("fw_checks")
         self.reset()
 
     def reset(self) -> None:

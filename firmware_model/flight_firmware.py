@@ -61,31 +61,40 @@ _END_COMMIT_LOG: Final = 3
 _END_TICK: Final = 4
 _END_BOOT_DONE: Final = 5
 
-# Stick -> setpoint mapping per loop (setpoints.StickMapper.update), avr-gcc -Os shape
-# [estimate]: 4 channels clamped and deadbanded (cmp16/branch), 3 Q16 multiplies, the yaw
-# accumulator (add32, wrap cmp32) and the stores.
-SETPOINT_OPS: Final[dict[str, int]] = {
-    "ld_st_byte": 8 + 8, "cmp16": 4 * 4, "branch": 4 * 4 + 2, "add16": 4 * 2,
-    "mul_s32_s32_s32": 4, "add32": 4 + 2, "cmp32": 2 + 3, "alu8": 12, "call_ret": 1,
-}
-# Writing four OCRs (STS each) from the mixer's compare values, plus the call.
-PWM_OPS: Final[dict[str, int]] = {"ld_st_byte": 8, "call_ret": 1}
-# TIMER1_COMPA (timer pacing): OCR1A += period (16-bit read-modify-write), set the tick flag.
+# The loop's own code around the kernels, as the flight binary spends it (tools/avr_firmware/
+# flight_main.c on simavr; costs.toml fw_*, `python -m tools.avr.flight_conformance
+# --calibrate`): a tick's entry (the clock read; with a new packet also its copy and the
+# checks' timestamp), the PPM task's channel reads, the stick mapping with the control task's
+# branches (and the heading reset's int32 modulo on the ticks that reset it), the four OCR
+# writes, a log record's fields, flags and commit.
+LOOP_OPS: Final[dict[str, int]] = {"fw_tick": 1}
+LOOP_IMU_OPS: Final[dict[str, int]] = {"fw_tick_imu": 1}
+PPM_TASK_OPS: Final[dict[str, int]] = {"fw_ppm_task": 1}
+SETPOINT_OPS: Final[dict[str, int]] = {"fw_control": 1}
+RESET_HEADING_OPS: Final[dict[str, int]] = {"fw_reset_heading": 1}
+PWM_OPS: Final[dict[str, int]] = {"fw_pwm": 1}
+LOG_RECORD_OPS: Final[dict[str, int]] = {"fw_log_record": 1, "div_u32": 1}  # + the t_ms divide
+# The IMU-paced idle loop, per byte it parses as it comes (its poll's exit, the packet-
+# complete test, the markers, the last empty read), and from a chunk's last byte arriving to
+# what that byte sets off: waking from the poll.
+IDLE_BYTE_OPS: Final[dict[str, int]] = {"vn_idle_byte": 1}
+IDLE_WAKE_OPS: Final[dict[str, int]] = {"vn_idle_wake": 1}
+# TIMER1_COMPA (timer pacing): OCR1A += period (16-bit read-modify-write), set the tick flag
+# [estimate: the binary's COMPA is not calibrated].
 COMPA_OPS: Final[dict[str, int]] = {"isr_entry_exit": 1, "ld_st_byte": 4 + 1, "add16": 1, "alu8": 1}
-# Main-loop overhead per tick: the loop's own calls and the firmware clock read (TCNT1 and
-# the software 32-bit extension).
-LOOP_OPS: Final[dict[str, int]] = {"call_ret": 2, "ld_st_byte": 8, "add32": 1, "cmp16": 1, "branch": 2}
 
 
 class TickRecord(Record):
     """One loop tick: start/end cycles, lateness (cycles after its trigger), cycles per task,
-    ISR cycles inside the tick window, and whether it had a new IMU packet."""
+    ISR cycles inside the tick window, whether it had a new IMU packet, and the RX bytes its
+    IMU task parsed."""
 
     _fields = ("start_cycle", "end_cycle", "late_cycles", "imu", "ppm", "checks", "control", "pwm",
-               "log", "isr", "new_imu")
+               "log", "isr", "new_imu", "imu_bytes")
 
     def __init__(self, start_cycle: int, end_cycle: int, late_cycles: int, imu: int, ppm: int,
-                 checks: int, control: int, pwm: int, log: int, isr: int, new_imu: bool) -> None:
+                 checks: int, control: int, pwm: int, log: int, isr: int, new_imu: bool,
+                 imu_bytes: int = 0) -> None:
         self.start_cycle = start_cycle
         self.end_cycle = end_cycle
         self.late_cycles = late_cycles
@@ -97,6 +106,7 @@ class TickRecord(Record):
         self.log = log
         self.isr = isr
         self.new_imu = new_imu
+        self.imu_bytes = imu_bytes
 
     @property
     def work_cycles(self) -> int:
@@ -118,7 +128,6 @@ class FlightFirmware(Atmega328p):
                          capture_rising=s.ppm_capture_edge == "rising",
                          pwm_prescaler=s.pwm_prescaler, batch_isrs=batch_isrs)
         self.settings = s
-        c = self.costs.cycles
         f = s.f_cpu_hz
         self.ppm = PpmDecoder(
             f_cpu_hz=f, timer1_prescaler=s.timer1_prescaler, channels=s.ppm_channels,
@@ -160,17 +169,23 @@ class FlightFirmware(Atmega328p):
         # cached kernel totals (cycles), from the cost table
         self._compa_isr = self.costs.total(COMPA_OPS)
         self._setpoint_cycles = self.costs.total(SETPOINT_OPS)
+        self._reset_heading_cycles = self.costs.total(RESET_HEADING_OPS)
         self._mix_cycles = self.costs.total(MIX_OPS)
         self._mix_disarmed_cycles = self.costs.total(MIX_DISARMED_OPS)
         self._pwm_cycles = self.costs.total(PWM_OPS)
         self._loop_cycles = self.costs.total(LOOP_OPS)
+        self._loop_imu_cycles = self.costs.total(LOOP_IMU_OPS)
+        self._ppm_task_cycles = self.costs.total(PPM_TASK_OPS)
+        self._idle_byte_cycles = self.costs.total(IDLE_BYTE_OPS)
+        self._idle_wake_cycles = self.costs.total(IDLE_WAKE_OPS)
+        self._clock_read_cycles = self.costs.cycles("fw_clock_read")
         self.period_cycles = s.loop_period_cycles
         self._compa_period = s.timer1_ticks_per_loop * s.timer1_prescaler
-        self._watchdog_cycles = s.imu_watchdog_periods * self.period_cycles
+        self._watchdog_ticks = s.imu_watchdog_periods * self.period_cycles // s.timer1_prescaler
         self._log_start_cycle = s.log_start_delay_ms * (s.f_cpu_hz // 1000)
         self._log_tail_ticks = s.ms_to_timer1_ticks(s.log_tail_ms)
         self._log_check_cycles = self.logger.check_cycles
-        self._log_record_cycles = self.logger.check_cycles + c("div_u32")  # + the t_ms divide
+        self._log_record_cycles = self.costs.total(LOG_RECORD_OPS)
         # the firmware's own ISR bodies on the chip's request lines
         self.register(_PpmCaptureIsr(self))
         self._timer_paced = s.pacing == "timer"
@@ -209,8 +224,11 @@ class FlightFirmware(Atmega328p):
         self._boot_pending = self.logger.header
         self.booted_cycle: int | None = None
         self._last_tick_start = 0
+        self._last_stamp = 0  # the last tick's firmware time (Timer1 ticks, not wrapped)
         self._idle_since = 0
+        self._watchdog_deadline = -1
         self._pending_imu_cycles = 0
+        self._pending_imu_bytes = 0
         self.imu: ImuSample | None = None
         self.ticks: list[TickRecord] = []
         self._ticks_done = 0
@@ -226,6 +244,7 @@ class FlightFirmware(Atmega328p):
         self._cur_log = 0
         self._cur_isr_at_start = 0
         self._cur_new_imu = False
+        self._cur_imu_bytes = 0
         self._cur_compare = (0, 0, 0, 0)
         self._cur_record: bytes | None = None
         self._armed_prev = False
@@ -271,7 +290,10 @@ class FlightFirmware(Atmega328p):
             return True
         usart = self.usart
         rx = self.imu_rx
-        deadline = self._last_tick_start + self._watchdog_cycles
+        # the watchdog: Timer1's compare B at the last tick's stamp + the watchdog's ticks, its
+        # flag one timer tick after the match (tools/avr_firmware/flight_main.c)
+        deadline = (self._last_stamp + self._watchdog_ticks + 1) * self._timer1_prescaler
+        self._watchdog_deadline = deadline
         want = min(rx.needed(), usart.rx_capacity)
         if len(usart.rx_ring) < want:
             stop = deadline if deadline < limit else limit
@@ -284,7 +306,13 @@ class FlightFirmware(Atmega328p):
         cycles, samples, consumed = rx.feed(data, stop_after_packet=True)
         if consumed < len(data):
             usart.rx_unread(data[consumed:], times[consumed:])
+        # the idle loop parses each byte as it comes, not in a kl_vn_task run: its own per-byte
+        # cost instead of the task's per-run one
+        cycles += consumed * self._idle_byte_cycles - rx.feed_overhead
+        if cycles < 0:
+            cycles = 0
         self._pending_imu_cycles += cycles
+        self._pending_imu_bytes += consumed
         last_put = times[consumed - 1] if consumed else self.now
         late = self.now - last_put if self.now > last_put else 0
         first_put = times[0] if times else self.now
@@ -292,17 +320,19 @@ class FlightFirmware(Atmega328p):
         if hidden < 0:  # bytes that waited in the ring through boot: none of the work hid
             hidden = 0
         visible = cycles - hidden if cycles - hidden > 0 else 0
+        # what follows the chunk's last byte cannot hide: waking from the poll (with that
+        # byte's share of the loop's own cost), then what the byte set off (its parse and a
+        # packet's decode, or the resync after a bad one)
+        tail = self._idle_wake_cycles + rx.tail_cycles
+        if visible < tail:
+            visible = tail
         if samples:
-            tail = rx.finalize_cycles if hasattr(rx, "finalize_cycles") else 0
-            if visible < tail:
-                visible = tail
             self._next_tick_late = late
             self._next_tick_sample = samples[-1]
             self._script.append([visible, _END_START_TICK])
         else:
             self._idle_since = self.now
-            if visible:
-                self._script.append([visible, _END_NOTHING])
+            self._script.append([visible, _END_NOTHING])
         return True
 
     def _boot_step(self, limit: int) -> bool:
@@ -329,6 +359,8 @@ class FlightFirmware(Atmega328p):
     def _boot_done(self) -> None:
         self.booted_cycle = self.now
         self._last_tick_start = self.now
+        # setup() reads the clock and arms the watchdog from it
+        self._last_stamp = (self.now + self._clock_read_cycles) // self._timer1_prescaler
         self._idle_since = self.now
         # bytes that piled up during boot are stale; the parser sees them as they are
         if self._timer_paced:
@@ -341,26 +373,36 @@ class FlightFirmware(Atmega328p):
         and queue their work segments."""
         start = self.now
         self._last_tick_start = start
-        now_ticks = (start // self._timer1_prescaler) & _U32
+        # the firmware clock as the tick reads it, a few cycles into the tick (fw_clock_read);
+        # a watchdog tick the loop waited for is stamped with its deadline
+        if sample is None and not timer and start == self._watchdog_deadline:
+            stamp = self._last_stamp + self._watchdog_ticks
+        else:
+            stamp = (start + self._clock_read_cycles) // self._timer1_prescaler
+        self._last_stamp = stamp
+        now_ticks = stamp & _U32
         isr_at_start = self.interrupts.isr_cycles
 
         # (1) IMU
         if timer:
             data, _times = self.usart.rx_take()
-            imu_cycles, samples, _ = self.imu_rx.feed(data)
+            imu_cycles, samples, imu_bytes = self.imu_rx.feed(data)
             if samples:
                 sample = samples[-1]
         else:
             imu_cycles = self._pending_imu_cycles
+            imu_bytes = self._pending_imu_bytes
         self._pending_imu_cycles = 0
-        imu_cycles += self._loop_cycles
+        self._pending_imu_bytes = 0
+        loop_cycles = self._loop_cycles + (self._loop_imu_cycles if sample is not None else 0)
+        imu_cycles += loop_cycles
         checks = self.checks
         if sample is not None:
             self.imu = sample
             checks.imu_packet(now_ticks)
         # (2) PPM
         ppm = self.ppm
-        ppm_cycles = ppm.poll(now_ticks)
+        ppm_cycles = ppm.poll(now_ticks) + self._ppm_task_cycles
         ch = ppm.channels_us
         thr = ch[self._thr_ch]
         ail = ch[self._ail_ch]
@@ -380,11 +422,13 @@ class FlightFirmware(Atmega328p):
         # and most hobby firmware do.
         ground_idle = thr < self._arm_throttle_low_us
         pid_roll, pid_pitch, pid_yaw = self._pid_roll, self._pid_pitch, self._pid_yaw
+        control_cycles = self._setpoint_cycles
         if enabled and (ground_idle or not self._armed_prev):
             pid_roll.reset()
             pid_pitch.reset()
             pid_yaw.reset()
             self.mapper.reset_heading(imu.yaw if imu is not None else 0)
+            control_cycles += self._reset_heading_cycles
         self._armed_prev = enabled
         sp_roll, sp_pitch, sp_yaw, sp_throttle = self.mapper.update_values(thr, ail, ele, rud)
         if imu is not None:
@@ -401,9 +445,8 @@ class FlightFirmware(Atmega328p):
         compare = out.compare
         self.compare = compare
         self.u = (u_roll, u_pitch, u_yaw)
-        control_cycles = (self._setpoint_cycles
-                          + (self._mix_cycles if enabled else self._mix_disarmed_cycles)
-                          + self._pid_cycles)
+        control_cycles += ((self._mix_cycles if enabled else self._mix_disarmed_cycles)
+                           + self._pid_cycles)
         # (5) PWM and (6) log
         pwm_cycles = self._pwm_cycles
         record = None
@@ -442,6 +485,7 @@ class FlightFirmware(Atmega328p):
         self._cur_log = log_cycles
         self._cur_isr_at_start = isr_at_start
         self._cur_new_imu = sample is not None
+        self._cur_imu_bytes = imu_bytes
         self._cur_compare = compare
         self._cur_record = record
         if late:
@@ -450,7 +494,7 @@ class FlightFirmware(Atmega328p):
                                        pwm_cycles, log_cycles])
         # imu work of the imu-paced tick already ran in the idle loop; only the loop overhead
         # and the timer-paced parse take time here
-        imu_time = imu_cycles if timer else self._loop_cycles
+        imu_time = imu_cycles if timer else loop_cycles
         script = self._script
         script.append([imu_time + ppm_cycles + checks_cycles + control_cycles, _END_NOTHING])
         script.append([pwm_cycles, _END_WRITE_PWM])  # this tick's _cur_compare
@@ -492,7 +536,7 @@ class FlightFirmware(Atmega328p):
         isr = self.interrupts.isr_cycles - self._cur_isr_at_start
         self.ticks.append(TickRecord(start, end, self._cur_late, self._cur_imu, self._cur_ppm,
                                      self._cur_checks, self._cur_control, self._cur_pwm,
-                                     self._cur_log, isr, self._cur_new_imu))
+                                     self._cur_log, isr, self._cur_new_imu, self._cur_imu_bytes))
         if end - start > self.period_cycles:
             self.overruns += 1
         self._ticks_done += 1

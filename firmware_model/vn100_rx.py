@@ -18,7 +18,7 @@ Two receive paths, both integer state machines charging the cost table:
 
 Float -> fixed rule (binary path), bit-exact with avr-gcc C `sat16((int32_t)(f * S))` where `f`
 is the float32 field, `S` the float32 constant 100.0f (deg -> cdeg), 1000.0f (rad/s -> mrad/s)
-or 100.0f (m/s^2 -> cm/s^2), as avr-libc does it (tools/avr/kl_vn100.c, checked on simavr):
+or 100.0f (m/s^2 -> cm/s^2), as avr-libc does it (tools/avr_firmware/kl_vn100.c, checked on simavr):
 the product is rounded to float32 (round to nearest, ties to even, as IEEE-754 and avr-libc's
 __mulsf3 do), converted by avr-libc's __fixsfsi, then saturated to +32767 / -32768 (`sat16`).
 __fixsfsi truncates toward zero, and returns INT32_MIN (0x80000000) for NaN, +-inf and every
@@ -228,7 +228,8 @@ class Vn100BinaryReceiver:
             fmt += f"{o - at}x3I"
             at = o + 12
         self._unpack_fields = struct.Struct(fmt).unpack_from
-        self.finalize_cycles = 9 * by_exp[140]  # a typical good packet's decode (flight_firmware.py)
+        # what a feed costs beyond its bytes: the kl_vn_task call and its last, empty read
+        self.feed_overhead = self.task_cycles
         self.reset()
 
     def reset(self) -> None:
@@ -239,6 +240,8 @@ class Vn100BinaryReceiver:
         self.header_failures = 0
         self.bytes_skipped = 0
         self.bytes_fed = 0
+        self.tail_cycles = 0
+
 
     @property
     def in_packet(self) -> bool:
@@ -266,6 +269,10 @@ class Vn100BinaryReceiver:
         hend = 1 + len(header)
         pos = 0
         end = len(data)
+        # `tail_cycles`: from the last consumed byte's own charge to the end, what that byte
+        # set off (its examination, and a decode or a resync): work that cannot have hidden in
+        # the gaps before it arrived (flight_firmware.py's idle loop)
+        mark = cycles
         while pos < end:
             held = len(buf)
             if not held:  # hunting: the common case between packets
@@ -273,11 +280,13 @@ class Vn100BinaryReceiver:
                 if i < 0:
                     self.bytes_skipped += end - pos
                     cycles += (end - pos) * self.hunt_cycles
+                    mark = cycles - self.hunt_cycles
                     pos = end
                     break
                 if i > pos:
                     self.bytes_skipped += i - pos
                     cycles += (i - pos) * self.hunt_cycles
+                mark = cycles
                 buf.append(SYNC)
                 cycles += self.held_sync_cycles
                 pos = i + 1
@@ -285,6 +294,7 @@ class Vn100BinaryReceiver:
             if held < hend:  # a header byte, compared as it arrives
                 b = data[pos]
                 pos += 1
+                mark = cycles
                 buf.append(b)
                 if b == header[held - 1]:
                     cycles += self.held_header_cycles
@@ -296,6 +306,7 @@ class Vn100BinaryReceiver:
             buf += data[pos:pos + take]
             pos += take
             cycles += take * self.held_crc_cycles
+            mark = cycles - self.held_crc_cycles
             if held + take < plen:
                 break
             if crc_hqx(buf[1:], 0):  # the running CRC over groups..CRC ends at 0
@@ -310,6 +321,7 @@ class Vn100BinaryReceiver:
             if stop_after_packet and pos < end:
                 break  # the bytes after the good packet go back to the caller's ring
         self.bytes_fed += pos
+        self.tail_cycles = cycles - mark
         return cycles, samples, pos
 
     def _resync(self) -> int:
@@ -393,6 +405,10 @@ class Vn100AsciiReceiver:
             "ld_st_byte"
         )
         self.finalize_cycles = 12 * self.field_cycles + c("call_ret")
+        self.feed_overhead = 0  # charged per character, nothing per feed
+        # after a sentence's last byte: its fields' conversion (the binary receiver tracks it
+        # per feed; here the typical figure)
+        self.tail_cycles = self.finalize_cycles
         self.reset()
 
     def reset(self) -> None:

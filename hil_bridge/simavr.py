@@ -304,7 +304,7 @@ class SimavrFlightCpu:
         n, = struct.unpack("<I", self._read(4))
         for start, stop, imu, ppm, chk, ctl, pw, lg, isr, parse, drains in _TICK.iter_unpack(
                 self._read(n * _TICK.size)):
-            self.ticks.append(TickRecord(start, stop, 0, imu, ppm, chk, ctl, pw, lg, isr, True))
+            self.ticks.append(TickRecord(start, stop, 0, imu, ppm, chk, ctl, pw, lg, isr, True, drains))
             self.parse.append((parse, drains))
             if stop - start > self.period_cycles:
                 self.overruns += 1

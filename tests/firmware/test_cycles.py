@@ -140,7 +140,9 @@ def test_cached_kernel_totals_equal_per_op_sums():
 
 def test_kernel_ops_are_measured_with_their_provenance():
     t = CostTable.load()
-    kernel_ops = [op for op in t.ops() if op.split("_")[0] in ("pid", "mix", "log", "vn", "ppm")]
+    glue = set(_glue_ops())
+    kernel_ops = [op for op in t.ops() if op.split("_")[0] in ("pid", "mix", "log", "vn", "ppm")
+                  and op not in glue]
     assert len(kernel_ops) >= 40
     for op in kernel_ops:
         src = t.source(op)
@@ -148,6 +150,24 @@ def test_kernel_ops_are_measured_with_their_provenance():
         assert "tools/avr/bench_" in src and "avr-gcc 5.4.0" in src and "simavr 1.6" in src, op
         assert "least squares" in src and "conformance vectors" in src, op
         assert "python3 -m tools.avr.calibrate --kernels --write" in src, op
+
+
+def _glue_ops() -> list[str]:
+    """The ops tools/avr/flight_calibrate.py measures: fw_* and the idle loop's vn_idle_*."""
+    t = CostTable.load()
+    return [op for op in t.ops() if op.startswith(("fw_", "vn_idle_")) and op != "fw_clock_read"]
+
+
+def test_the_firmwares_own_code_is_measured_on_the_flight_binary():
+    """What the whole firmware adds around the kernels (tools/avr/flight_calibrate.py)."""
+    t = CostTable.load()
+    ops = _glue_ops()
+    assert len(ops) >= 10
+    for op in ops:
+        src = t.source(op)
+        assert t.kind(op) == "measured", op
+        assert "the flight binary (tools/avr_firmware" in src and "simavr 1.6" in src, op
+        assert "python -m tools.avr.flight_calibrate --write" in src, op
 
 
 def test_time_conversion_by_the_clock_rule():

@@ -18,8 +18,8 @@
  *     byte's stop bit, RXC while it holds a byte, DOR0 when a third arrives.
  *   - Timer1: TCNT1, the 16-bit TEMP register shared by TCNT1/ICR1/OCR1A, input capture on
  *     ICP1 (ICES1 edge, ICR1 latched at the edge, a capture before the ISR read overwrites),
- *     OCR1A compare (OCF1A one timer tick after TCNT1 == OCR1A, datasheet "Setting of OCF1x,
- *     with Prescaler").
+ *     OCR1A and OCR1B compare (OCF1x one timer tick after TCNT1 == OCR1x, datasheet "Setting
+ *     of OCF1x, with Prescaler").
  *   - Timer0/Timer2: only their compare registers are observed; the driver derives the pins
  *     (fast PWM, OCR double-buffered at BOTTOM) with firmware_model/timers.py PwmOutputs.
  *   - GTCCR: the instant the firmware releases the prescalers (TSM to 0) is time zero, the
@@ -84,13 +84,16 @@ enum {
 #define TXEN0 3
 #define ICF1 5
 #define OCF1A 1
+#define OCF1B 2
 #define ICIE1 5
 #define OCIE1A 1
+#define OCIE1B 2
 #define ICES1 6
 #define TSM 7
 /* vector numbers as avr-libc counts them (RESET = 0) */
 #define V_TIMER1_CAPT 10
 #define V_TIMER1_COMPA 11
+#define V_TIMER1_COMPB 12
 #define V_USART_RX 18
 #define V_USART_UDRE 19
 
@@ -119,12 +122,12 @@ static struct {
     u64 byte_cycles;
     /* Timer1 */
     uint8_t tccr1a, tccr1b, timsk1, tifr1, temp, icp_level;
-    uint16_t icr1, ocr1a, tcnt1_start;
-    u64 compa_at;        /* absolute cycle OCF1A is set next, 0: none */
+    uint16_t icr1, ocr1[2], tcnt1_start;
+    u64 comp_at[2];      /* absolute cycle OCF1A / OCF1B is set next, 0: none */
     /* Timer0/2 registers as written */
     uint8_t tccr0a, tccr0b, tccr2a, tccr2b;
     /* interrupts */
-    avr_int_vector_t v_rx, v_udre, v_capt, v_compa;
+    avr_int_vector_t v_rx, v_udre, v_capt, v_comp[2];
     u64 isr_start, isr_cycles;
     int in_isr;
     /* task accounting */
@@ -190,7 +193,8 @@ static void update_irqs(void)
     want(&B.v_rx, B.fifo_n && (B.ucsr0b >> RXCIE0 & 1));
     want(&B.v_udre, !B.udr_full && (B.ucsr0b >> UDRIE0 & 1) && (B.ucsr0b >> TXEN0 & 1));
     want(&B.v_capt, (B.tifr1 >> ICF1 & 1) && (B.timsk1 >> ICIE1 & 1));
-    want(&B.v_compa, (B.tifr1 >> OCF1A & 1) && (B.timsk1 >> OCIE1A & 1));
+    want(&B.v_comp[0], (B.tifr1 >> OCF1A & 1) && (B.timsk1 >> OCIE1A & 1));
+    want(&B.v_comp[1], (B.tifr1 >> OCF1B & 1) && (B.timsk1 >> OCIE1B & 1));
 }
 
 /* the enable bits simavr's dispatcher reads, mirrored into data space */
@@ -212,8 +216,10 @@ static void on_running(struct avr_irq_t *irq, uint32_t value, void *param)
         B.in_isr = 1;
         if (v == &B.v_capt)
             B.tifr1 &= ~(1 << ICF1); /* cleared by hardware when the vector executes */
-        if (v == &B.v_compa)
+        if (v == &B.v_comp[0])
             B.tifr1 &= ~(1 << OCF1A);
+        if (v == &B.v_comp[1])
+            B.tifr1 &= ~(1 << OCF1B);
         update_irqs();
     } else if (B.in_isr) {
         B.isr_cycles += now() + 4 - B.isr_start; /* RETI: 4 cycles from its start */
@@ -246,29 +252,37 @@ static uint16_t tcnt1_at(u64 cycle)
     return (uint16_t)(B.tcnt1_start + (cycle - B.origin) / p);
 }
 
-static void schedule_compa(void);
+static void schedule_comp(int ch);
 static void arm_timer(void);
 
-static void compa_fire(void)
+static const uint8_t comp_flag[2] = {OCF1A, OCF1B}, comp_enable[2] = {OCIE1A, OCIE1B};
+
+static void comp_fire(int ch)
 {
-    B.tifr1 |= 1 << OCF1A;
-    B.compa_at = 0;
-    schedule_compa();
+    B.tifr1 |= 1 << comp_flag[ch];
+    B.comp_at[ch] = 0;
+    schedule_comp(ch);
     update_irqs();
 }
 
-/* OCF1A is set at the timer tick after TCNT1 == OCR1A: when TCNT1 becomes OCR1A + 1 */
-static void schedule_compa(void)
+/* OCF1x is set at the timer tick after TCNT1 == OCR1x: when TCNT1 becomes OCR1x + 1 */
+static void schedule_comp(int ch)
 {
     int p = t1_prescaler();
-    B.compa_at = 0;
-    if (!B.released || !p || !(B.timsk1 >> OCIE1A & 1))
+    B.comp_at[ch] = 0;
+    if (!B.released || !p || !(B.timsk1 >> comp_enable[ch] & 1))
         return;
     u64 c = now() > B.origin ? now() : B.origin;
     u64 k_now = (c - B.origin) / p; /* timer ticks so far: TCNT1 = start + k_now */
-    uint16_t d = (uint16_t)(B.ocr1a + 1 - B.tcnt1_start - (uint16_t)k_now);
-    B.compa_at = B.origin + (k_now + (d ? d : 65536u)) * p;
+    uint16_t d = (uint16_t)(B.ocr1[ch] + 1 - B.tcnt1_start - (uint16_t)k_now);
+    B.comp_at[ch] = B.origin + (k_now + (d ? d : 65536u)) * p;
     arm_timer();
+}
+
+static void schedule_compares(void)
+{
+    schedule_comp(0);
+    schedule_comp(1);
 }
 
 /* ---- USART0 ---- */
@@ -358,7 +372,7 @@ static void icp_level(u64 cycle, uint8_t level)
     update_irqs();
 }
 
-/* ---- the one simavr cycle timer: the next external event, UDR0 move, OCF1A, or the limit ---- */
+/* ---- the one simavr cycle timer: the next external event, UDR0 move, OCF1x, or the limit ---- */
 
 static u64 next_due(void)
 {
@@ -367,8 +381,9 @@ static u64 next_due(void)
         t = B.ev[B.next_ev].cycle;
     if (B.udr_full && B.shift_end < t)
         t = B.shift_end;
-    if (B.compa_at && B.compa_at < t)
-        t = B.compa_at;
+    for (int ch = 0; ch < 2; ch++)
+        if (B.comp_at[ch] && B.comp_at[ch] < t)
+            t = B.comp_at[ch];
     return t;
 }
 
@@ -383,8 +398,9 @@ static avr_cycle_count_t on_timer(struct avr_t *avr, avr_cycle_count_t when, voi
             icp_level(e->cycle, e->value);
     }
     udr_to_shift(t);
-    if (B.compa_at && B.compa_at <= t)
-        compa_fire();
+    for (int ch = 0; ch < 2; ch++)
+        if (B.comp_at[ch] && B.comp_at[ch] <= t)
+            comp_fire(ch);
     if (B.limit <= t) {
         B.stop = 1;
         return 0;
@@ -421,7 +437,7 @@ static void io_write(struct avr_t *avr, avr_io_addr_t addr, uint8_t v, void *par
         if (!B.released) {
             B.released = 1;
             B.origin = now() + 1; /* the timers count from the cycle after the OUT */
-            schedule_compa();
+            schedule_compares();
         }
         return;
     case A_TCCR0A: B.tccr0a = v; break;
@@ -440,8 +456,8 @@ static void io_write(struct avr_t *avr, avr_io_addr_t addr, uint8_t v, void *par
         }
         return;
     case A_TCCR1A: B.tccr1a = v; break;
-    case A_TCCR1B: B.tccr1b = v; schedule_compa(); break;
-    case A_TIMSK1: B.timsk1 = v; mirror(); schedule_compa(); update_irqs(); return;
+    case A_TCCR1B: B.tccr1b = v; schedule_compares(); break;
+    case A_TIMSK1: B.timsk1 = v; mirror(); schedule_compares(); update_irqs(); return;
     case A_TIFR1: B.tifr1 &= ~v; update_irqs(); return; /* a one clears the flag */
     case A_TCNT1H: case A_ICR1H: case A_OCR1AH: case A_OCR1BH: B.temp = v; return;
     case A_TCNT1L:
@@ -450,8 +466,8 @@ static void io_write(struct avr_t *avr, avr_io_addr_t addr, uint8_t v, void *par
         B.tcnt1_start = (uint16_t)(B.temp << 8 | v);
         return;
     case A_ICR1L: return; /* ICR1 is an input in normal mode */
-    case A_OCR1AL: B.ocr1a = (uint16_t)(B.temp << 8 | v); schedule_compa(); return;
-    case A_OCR1BL: return;
+    case A_OCR1AL: B.ocr1[0] = (uint16_t)(B.temp << 8 | v); schedule_comp(0); return;
+    case A_OCR1BL: B.ocr1[1] = (uint16_t)(B.temp << 8 | v); schedule_comp(1); return;
     case A_UCSR0A:
         B.ucsr0a = (B.ucsr0a & ~(1 << U2X0)) | (v & (1 << U2X0));
         usart_baud();
@@ -475,8 +491,9 @@ static uint8_t io_read(struct avr_t *avr, avr_io_addr_t addr, void *param)
         return (uint8_t)t;
     }
     case A_ICR1L: B.temp = B.icr1 >> 8; return (uint8_t)B.icr1;
-    case A_OCR1AL: B.temp = B.ocr1a >> 8; return (uint8_t)B.ocr1a;
-    case A_TCNT1H: case A_ICR1H: case A_OCR1AH: return B.temp;
+    case A_OCR1AL: B.temp = B.ocr1[0] >> 8; return (uint8_t)B.ocr1[0];
+    case A_OCR1BL: B.temp = B.ocr1[1] >> 8; return (uint8_t)B.ocr1[1];
+    case A_TCNT1H: case A_ICR1H: case A_OCR1AH: case A_OCR1BH: return B.temp;
     case A_TIFR1: return B.tifr1;
     case A_TIMSK1: return B.timsk1;
     case A_TCCR1A: return B.tccr1a;
@@ -746,7 +763,8 @@ int main(int argc, char **argv)
     for (size_t i = 0; i < sizeof mine / sizeof mine[0]; i++)
         take_register(mine[i]);
     init_vector(&B.v_capt, V_TIMER1_CAPT, A_TIMSK1, ICIE1);
-    init_vector(&B.v_compa, V_TIMER1_COMPA, A_TIMSK1, OCIE1A);
+    init_vector(&B.v_comp[0], V_TIMER1_COMPA, A_TIMSK1, OCIE1A);
+    init_vector(&B.v_comp[1], V_TIMER1_COMPB, A_TIMSK1, OCIE1B);
     init_vector(&B.v_rx, V_USART_RX, A_UCSR0B, RXCIE0);
     init_vector(&B.v_udre, V_USART_UDRE, A_UCSR0B, UDRIE0);
     B.icp_level = 0;

@@ -50,6 +50,9 @@ uint32_t kl_clock(void);
 /* ---- USART0 (flight_usart.c): Arduino HardwareSerial's rings and ISRs ---- */
 void kl_usart_init(void);
 uint8_t kl_serial_available(void);
+extern volatile uint8_t kl_rx_head, kl_rx_tail;
+/* The idle loop's poll: two loads and a compare, so a byte is seen within a few cycles. */
+static inline uint8_t kl_rx_waiting(void) { return kl_rx_head != kl_rx_tail; }
 /* Serial.write with blocking (the boot's header line). */
 void kl_serial_write_blocking(uint8_t c);
 /* A log record: kl_serial_write (kl_kernels.h) queues its bytes unseen by the UDRE ISR;

@@ -9,8 +9,10 @@
  * Pacing (setting loop.pacing):
  * - imu: the idle loop parses RX bytes as they come; a tick runs as soon as a good packet
  *   completes, stamped with the firmware clock read at its start. With no packet for
- *   loop.imu_watchdog_periods loop periods a tick runs anyway, stamped with that deadline
- *   (the model's tick starts at the deadline; the idle loop sees it up to one pass late).
+ *   loop.imu_watchdog_periods loop periods a tick runs anyway: Timer1's compare B, re-armed
+ *   at every tick, flags the deadline; the tick is stamped with the deadline when the loop
+ *   was waiting (the model starts it there), with the clock when the loop was busy parsing
+ *   or ticking as it passed (the model starts it when that work ends).
  *   The tick is "late" when the byte completing its packet was already in the RX ring when
  *   the previous tick ended.
  * - timer: TIMER1_COMPA fires every loop period (OCR1A += period) and sets a flag; the tick
@@ -67,6 +69,29 @@ ISR(TIMER1_COMPA_vect)
         kl_stats.missed_ticks++;
     else
         tick_flag = 1;
+}
+#endif
+
+#if !KL_PACING_TIMER
+#if KL_WATCHDOG_TICKS > 0xFFFF
+#error "loop.imu_watchdog_periods: the watchdog deadline must fit Timer1's 16 bits"
+#endif
+static volatile uint8_t watchdog_due;
+
+ISR(TIMER1_COMPB_vect)
+{
+    watchdog_due = 1;
+}
+
+/* The watchdog's deadline, KL_WATCHDOG_TICKS after `from` (a tick's start). */
+static void watchdog_arm(uint32_t from)
+{
+    uint8_t sreg = SREG;
+    cli(); /* OCR1B's high byte goes through the TEMP register the capture ISR shares */
+    OCR1B = (uint16_t)(from + KL_WATCHDOG_TICKS);
+    TIFR1 = _BV(OCF1B);
+    watchdog_due = 0;
+    SREG = sreg;
 }
 #endif
 
@@ -142,6 +167,9 @@ static void log_task(uint32_t now, uint8_t enabled, uint8_t ppm_lost, uint8_t la
 static void tick(uint32_t now, uint8_t new_imu, uint8_t late)
 {
     last_tick_start = now;
+#if !KL_PACING_TIMER
+    watchdog_arm(now);
+#endif
     kl_stats.ticks++;
     if (new_imu) {
         imu = kl_vn_sample;
@@ -223,8 +251,9 @@ static void setup(void)
     TIFR1 = _BV(ICF1) | _BV(OCF1A);
     TIMSK1 = _BV(ICIE1) | _BV(OCIE1A);
 #else
-    TIFR1 = _BV(ICF1);
-    TIMSK1 = _BV(ICIE1);
+    OCR1B = KL_WATCHDOG_TICKS; /* the first deadline, re-armed by every tick */
+    TIFR1 = _BV(ICF1) | _BV(OCF1B);
+    TIMSK1 = _BV(ICIE1) | _BV(OCIE1B);
 #endif
     kl_ppm_reset();
     kl_vn_reset();
@@ -262,35 +291,38 @@ int main(void)
         KL_MARK(KL_MARK_IDLE);
     }
 #else
+    watchdog_arm(last_tick_start);
     rx_backlog = kl_serial_available() != 0; /* what piled up during the boot */
     for (;;) {
-        int16_t c = kl_serial_read();
-        if (c >= 0) {
-            /* (1): parse as the bytes come, up to the end of a good packet */
-            KL_MARK(KL_MARK_PARSE);
-            uint16_t good = kl_vn_counters.good;
-            do {
-                kl_vn_rx_byte((uint8_t)c);
-                if (kl_vn_counters.good != good) {
-                    KL_MARK(KL_MARK_TICK);
-                    tick(kl_clock(), 1, rx_backlog);
-                    rx_backlog = kl_serial_available() != 0;
-                    break;
-                }
-            } while ((c = kl_serial_read()) >= 0);
-            if (c < 0)
-                rx_backlog = 0;
-            KL_MARK(KL_MARK_IDLE);
-            continue;
+        /* the poll: the ring's head and the watchdog's flag, a few cycles a pass */
+        uint8_t busy = 1; /* the first pass: the loop has just parsed or ticked */
+        while (!kl_rx_waiting()) {
+            if (watchdog_due) {
+                /* no packet for the watchdog's periods: the checks must see the IMU loss */
+                KL_MARK(KL_MARK_TICK);
+                uint32_t now = kl_clock(); /* read even when unused: it extends TCNT1 */
+                tick(busy ? now : last_tick_start + KL_WATCHDOG_TICKS, 0, 0);
+                rx_backlog = kl_serial_available() != 0;
+                KL_MARK(KL_MARK_IDLE);
+            }
+            busy = 0;
         }
-        uint32_t deadline = last_tick_start + KL_WATCHDOG_TICKS;
-        if ((int32_t)(kl_clock() - deadline) >= 0) {
-            /* no packet for the watchdog's periods: the checks must see the IMU loss */
-            KL_MARK(KL_MARK_TICK);
-            tick(deadline, 0, 0);
-            rx_backlog = kl_serial_available() != 0;
-            KL_MARK(KL_MARK_IDLE);
+        /* (1): parse as the bytes come, up to the end of a good packet */
+        KL_MARK(KL_MARK_PARSE);
+        uint16_t good = kl_vn_counters.good;
+        int16_t c;
+        while ((c = kl_serial_read()) >= 0) {
+            kl_vn_rx_byte((uint8_t)c);
+            if (kl_vn_counters.good != good) {
+                KL_MARK(KL_MARK_TICK);
+                tick(kl_clock(), 1, rx_backlog);
+                rx_backlog = kl_serial_available() != 0;
+                break;
+            }
         }
+        if (c < 0)
+            rx_backlog = 0;
+        KL_MARK(KL_MARK_IDLE);
     }
 #endif
 }

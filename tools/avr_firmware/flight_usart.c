@@ -26,7 +26,9 @@
 #define TX_MASK (KL_TX_BUFFER - 1)
 
 static uint8_t rx_buf[KL_RX_BUFFER];
-static volatile uint8_t rx_head, rx_tail;
+volatile uint8_t kl_rx_head, kl_rx_tail; /* the idle loop's poll reads them (flight.h) */
+#define rx_head kl_rx_head
+#define rx_tail kl_rx_tail
 static uint8_t tx_buf[KL_TX_BUFFER];
 static volatile uint8_t tx_head, tx_tail; /* head: the last byte the UDRE ISR may send */
 static uint8_t tx_fill;                   /* a record's bytes so far run from tx_head to here */

@@ -1,0 +1,368 @@
+"""Whole-flight conformance: one recorded flight's wire inputs into the firmware model and into
+the flight binary on simavr; their TX streams, motor commands and cycles compared.
+
+What it checks (issue 13, item 3): the kernel conformance (tools/avr/conformance.py) proves the
+kernels one call at a time; this proves the program. A flight of the model is flown and the
+flight CPU's inputs are recorded window by window as the co-simulation handed them over (the
+VN-100 bytes on RXD, faults applied, and the ICP1 levels, with their ns). Both CPUs are then
+given exactly those windows, open loop (`replay`), and compared:
+
+- TX: the log streams byte for byte; where they differ, the decoded records field by field
+  (`Comparison.record_differences`), and the offset of the binary's stop-bit times from the
+  model's;
+- motor commands: every compare value each of the four PWM timers took, and from which BOTTOM
+  (`PwmOutputs.history`), equal or not;
+- cycles: per tick, the work of each task and their sum, binary against model (the binary's
+  as its task markers bracket them, flight.h), as a distribution of the relative difference;
+- faults: the record at which each first shows failsafe, PPM lost and IMU lost.
+
+A difference is explained when it is the same value at a time the two put on either side of a
+boundary: a record's t_ms one apart where the two ticks' clock reads straddle a millisecond
+(the model's tick start is an estimate, within tens of cycles of the binary's), a compare
+value taking effect one PWM period apart where the two writes straddle a BOTTOM. Anything
+else is unexplained (`Comparison.unexplained`).
+
+`python -m tools.avr.flight_conformance [SCENARIO] [--duration S] [--markdown]` prints the
+README's table; the default scenario is `attitude_steps_faults` (attitude steps with IMU
+corruption, a PPM loss and an IMU loss).
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from firmware_model.checks import FLAG_BITS
+from firmware_model.flight_firmware import TASKS, FlightFirmware, TickRecord
+from firmware_model.settings import FirmwareSettings
+from firmware_model.uart_sampling import SenderBaud
+from hil_bridge.kaylion import VN100_BAUD
+from protocols.logrecord import decode_card
+
+__all__ = ["Window", "InputRecorder", "record_flight", "replay", "Replay", "Comparison",
+           "compare", "format_comparison", "CYCLE_TOLERANCE", "main"]
+
+CYCLE_TOLERANCE = 0.05  # a tick's cycles, binary against model
+
+
+@dataclass
+class Window:
+    """One co-simulation step's inputs to the flight CPU: RX bytes (stop-bit ns), ICP1 levels
+    (the level from the first time on, toggling), and the time it was run to."""
+
+    t_end_ns: int
+    rx_times: list[int] = field(default_factory=list)
+    rx_data: bytes = b""
+    icp_level: int = 0
+    icp_times: list[int] = field(default_factory=list)
+
+
+class InputRecorder:
+    """The flight CPU's pins, passed through to `cpu` and recorded window by window."""
+
+    def __init__(self, cpu: Any) -> None:
+        self.cpu = cpu
+        self.windows: list[Window] = []
+        self._pending = Window(0)
+
+    def listen_to(self, sender: Any) -> Any:
+        return self.cpu.listen_to(sender)
+
+    def uart_rx_block(self, times_ns: list[int], data: bytes) -> None:
+        self._pending.rx_times = list(times_ns)
+        self._pending.rx_data = bytes(data)
+        self.cpu.uart_rx_block(times_ns, data)
+
+    def icp1_edges(self, level0: int, times_ns: list[int]) -> None:
+        self._pending.icp_level = level0
+        self._pending.icp_times = list(times_ns)
+        self.cpu.icp1_edges(level0, times_ns)
+
+    def run_until(self, t_ns: int) -> Any:
+        self._pending.t_end_ns = t_ns
+        self.windows.append(self._pending)
+        self._pending = Window(0)
+        return self.cpu.run_until(t_ns)
+
+
+def record_flight(scenario: Any, duration_s: float | None = None,
+                  seed: int | None = None) -> tuple[list[Window], FirmwareSettings]:
+    """Fly `scenario` with the model (closed loop) and record the flight CPU's inputs."""
+    from tools.flight import Flight
+
+    flight = Flight(scenario, duration_s=duration_s, seed=seed)
+    recorder = InputRecorder(flight.firmware)
+    flight.vehicle.avr.cpu = recorder
+    flight.run()
+    return recorder.windows, flight.settings
+
+
+@dataclass
+class Replay:
+    """What a CPU did with the recorded inputs."""
+
+    tx_times: list[int]
+    tx_data: bytes
+    motor_history: list[list[tuple[int, int]]]  # per PWM channel: (effective cycle, OCR)
+    ticks: list[TickRecord]
+    wall_s: float
+    extra: dict[str, Any] = field(default_factory=dict)
+
+
+def replay(cpu: Any, windows: list[Window]) -> Replay:
+    """Feed `windows` to `cpu` (anything with the flight CPU's pins) as the loop did."""
+    cpu.listen_to(SenderBaud(VN100_BAUD))
+    times: list[int] = []
+    data = bytearray()
+    started = time.perf_counter()
+    for w in windows:
+        if w.rx_times:
+            cpu.uart_rx_block(w.rx_times, w.rx_data)
+        if w.icp_times:
+            cpu.icp1_edges(w.icp_level, w.icp_times)
+        out = cpu.run_until(w.t_end_ns)
+        times.extend(out.tx_times)
+        data += out.tx_data
+    wall = time.perf_counter() - started
+    history = [list(h) for h in cpu.pwm.history]
+    extra = {}
+    if hasattr(cpu, "finish"):
+        extra = cpu.finish()
+    return Replay(times, bytes(data), history, list(cpu.ticks), wall, extra)
+
+
+def _records(tx: bytes) -> dict[int, tuple[int, ...]]:
+    """The log records of a TX stream by their position in it (seq wraps, positions do not)."""
+    card = decode_card([("LOG00000.TXT", tx)])
+    return dict(enumerate(r.values for r in card.records))
+
+
+def _first_with(records: dict[int, tuple[int, ...]], bit: str) -> int | None:
+    mask = 1 << FLAG_BITS[bit]
+    return next((i for i, v in records.items() if v[-1] & mask), None)
+
+
+def _pct(values: list[float], q: float) -> float:
+    if not values:
+        return 0.0
+    s = sorted(values)
+    return s[min(len(s) - 1, int(q * (len(s) - 1) + 0.5))]
+
+
+@dataclass
+class Comparison:
+    """The model against the binary on one recorded flight (module docstring)."""
+
+    seconds: float
+    tx_bytes: tuple[int, int]  # model, binary
+    tx_identical: bool
+    first_tx_difference: int | None
+    record_differences: list[tuple[int, str, int, int]]  # (record, field, model, binary)
+    tx_time_offsets_ns: tuple[float, float, float]  # binary - model: min, median, max
+    motors_identical: bool
+    motor_differences: list[str]
+    ticks: tuple[int, int]
+    tick_rel: list[float]  # per tick (binary - model) / model of the work cycles
+    task_rel: dict[str, list[float]]
+    task_means: dict[str, tuple[float, float]]  # model, binary
+    first_records: dict[str, tuple[int | None, int | None]]  # flag -> (model, binary)
+    walls: tuple[float, float]
+    binary: dict[str, Any]
+    explained: list[str] = field(default_factory=list)
+    unexplained: list[str] = field(default_factory=list)
+
+    @property
+    def within_tolerance(self) -> float:
+        """The fraction of ticks whose work cycles agree within CYCLE_TOLERANCE."""
+        if not self.tick_rel:
+            return 0.0
+        return sum(1 for r in self.tick_rel if abs(r) <= CYCLE_TOLERANCE) / len(self.tick_rel)
+
+
+def _explain(model: Replay, binary: Replay, ra: dict[int, tuple[int, ...]],
+             rb: dict[int, tuple[int, ...]], diffs: list[tuple[int, str, int, int]],
+             clock_read: int, cycles_per_ms: int, pwm_period: int) -> tuple[list[str], list[str]]:
+    """(explained, unexplained) differences (module docstring)."""
+    good: list[str] = []
+    bad: list[str] = []
+    for rec, name, x, y in diffs:
+        v = ra.get(rec)
+        tick = v[0] if v is not None else -1  # seq: its tick's number (a record every tick)
+        if name == "t_ms" and abs(x - y) == 1 and 0 <= tick < min(len(model.ticks), len(binary.ticks)):
+            tm = model.ticks[tick].start_cycle + clock_read
+            tb = binary.ticks[tick].start_cycle + clock_read
+            if tm // cycles_per_ms != tb // cycles_per_ms:
+                good.append(f"record {rec}: t_ms {x} / {y}, the ticks' clock reads {tb - tm:+d} "
+                            "cycles apart across a millisecond")
+                continue
+        bad.append(f"record {rec}: {name} model {x}, binary {y}")
+    for ch, (ha, hb) in enumerate(zip(model.motor_history, binary.motor_history, strict=True)):
+        if ha == hb:
+            continue
+        if [v for _, v in ha] != [v for _, v in hb]:
+            bad.append(f"motor {ch + 1}: the compare values differ")
+            continue
+        shifted = [(a, b) for (a, _), (b, _) in zip(ha, hb, strict=True) if a != b]
+        if all(abs(a - b) == pwm_period for a, b in shifted):
+            good.append(f"motor {ch + 1}: the same {len(ha)} compare values, {len(shifted)} of "
+                        "them from a PWM period apart (their writes across a BOTTOM)")
+        else:
+            bad.append(f"motor {ch + 1}: a compare value taking effect more than a period apart")
+    return good, bad
+
+
+def compare(model: Replay, binary: Replay, layout_names: tuple[str, ...], seconds: float,
+            binary_extra: dict[str, Any] | None = None,
+            settings: FirmwareSettings | None = None) -> Comparison:
+    """Compare two replays of the same inputs (model first); `settings` (the flight's) to
+    explain the differences."""
+    a, b = model.tx_data, binary.tx_data
+    first = next((i for i in range(min(len(a), len(b))) if a[i] != b[i]),
+                 None if len(a) == len(b) else min(len(a), len(b)))
+    ra, rb = _records(a), _records(b)
+    diffs = []
+    for i in sorted(set(ra) | set(rb)):
+        va, vb = ra.get(i), rb.get(i)
+        if va is None or vb is None:
+            diffs.append((i, "(record missing)", int(va is not None), int(vb is not None)))
+            continue
+        for name, x, y in zip(layout_names, va, vb, strict=True):
+            if x != y:
+                diffs.append((i, name, x, y))
+    offsets = [tb - ta for ta, tb in zip(model.tx_times, binary.tx_times, strict=False)]
+    motor = []
+    for ch, (ha, hb) in enumerate(zip(model.motor_history, binary.motor_history, strict=True)):
+        if ha != hb:
+            k = next((i for i in range(min(len(ha), len(hb))) if ha[i] != hb[i]),
+                     min(len(ha), len(hb)))
+            motor.append(f"motor {ch + 1}: first differs at change #{k}: model "
+                         f"{ha[k] if k < len(ha) else None}, binary {hb[k] if k < len(hb) else None}")
+    n = min(len(model.ticks), len(binary.ticks))
+    tick_rel = []
+    task_rel: dict[str, list[float]] = {t: [] for t in TASKS}
+    for tm, tb in zip(model.ticks[:n], binary.ticks[:n], strict=True):
+        if tm.work_cycles:
+            tick_rel.append((tb.work_cycles - tm.work_cycles) / tm.work_cycles)
+        for task in TASKS:
+            x, y = getattr(tm, task), getattr(tb, task)
+            if x:
+                task_rel[task].append((y - x) / x)
+    means = {t: (statistics.fmean(getattr(x, t) for x in model.ticks[:n]) if n else 0.0,
+                 statistics.fmean(getattr(x, t) for x in binary.ticks[:n]) if n else 0.0)
+             for t in (*TASKS, "isr")}
+    firsts = {bit: (_first_with(ra, bit), _first_with(rb, bit))
+              for bit in ("armed", "failsafe", "ppm_lost", "imu_lost", "log_dropped", "late")}
+    s = settings if settings is not None else FirmwareSettings.load()
+    fw = FlightFirmware(s)
+    good, bad = _explain(model, binary, ra, rb, diffs, fw.costs.cycles("fw_clock_read"),
+                         s.f_cpu_hz // 1000, fw.pwm.period_cycles)
+    return Comparison(
+        seconds=seconds, tx_bytes=(len(a), len(b)), tx_identical=a == b,
+        first_tx_difference=first, record_differences=diffs,
+        tx_time_offsets_ns=(min(offsets, default=0), statistics.median(offsets) if offsets
+                            else 0, max(offsets, default=0)),
+        motors_identical=not motor, motor_differences=motor,
+        ticks=(len(model.ticks), len(binary.ticks)), tick_rel=tick_rel, task_rel=task_rel,
+        task_means=means, first_records=firsts, walls=(model.wall_s, binary.wall_s),
+        binary=binary_extra or {}, explained=good, unexplained=bad)
+
+
+def run_comparison(scenario: Any, duration_s: float | None = None,
+                   build_dir: Path | None = None) -> Comparison:
+    """Record `scenario`'s flight with the model, replay it into a fresh model and into the
+    binary on simavr, compare."""
+    from tools.avr.board import simavr_flight_cpu
+
+    windows, settings = record_flight(scenario, duration_s)
+    seconds = windows[-1].t_end_ns / 1e9 if windows else 0.0
+    model = replay(FlightFirmware(settings), windows)
+    cpu = simavr_flight_cpu(settings, build_dir)
+    binary = replay(cpu, windows)
+    image = getattr(cpu, "image", None)
+    extra = {"flash_bytes": image.flash_bytes if image else None,
+             "sram_static_bytes": image.sram_static_bytes if image else None,
+             "stack_bytes": binary.extra.get("stack_bytes"),
+             "simulated_mhz": cpu.now / cpu.wall_s / 1e6 if cpu.wall_s else None,
+             "real_time_factor": seconds / binary.wall_s if binary.wall_s else None}
+    names = tuple(f.name for f in FlightFirmware(settings).logger.layout)
+    return compare(model, binary, names, seconds, extra, settings)
+
+
+def format_comparison(c: Comparison) -> str:
+    """The comparison as the README shows it (Markdown)."""
+    def pct(x: float) -> str:
+        return f"{100 * x:+.1f} %"
+
+    rel = c.tick_rel
+    lines = [
+        f"{c.seconds:.1f} s of flight, {c.ticks[0]} ticks (model) / {c.ticks[1]} (binary)",
+        "",
+        "| | model | binary | agreement |",
+        "|---|---:|---:|---|",
+        f"| TX bytes | {c.tx_bytes[0]} | {c.tx_bytes[1]} | "
+        + ("identical" if c.tx_identical else f"differ from byte {c.first_tx_difference}, "
+           f"{len({d[0] for d in c.record_differences})} records") + " |",
+        f"| motor commands (OCR changes) | | | {'identical' if c.motors_identical else 'differ'} |",
+    ]
+    for bit, (m, b) in c.first_records.items():
+        lines.append(f"| first record with {bit} | {m} | {b} | "
+                     f"{'same' if m == b else 'differs'} |")
+    lines.append(f"| TX stop-bit times, binary - model | | | min {c.tx_time_offsets_ns[0] / 1e3:.1f} us, "
+                 f"median {c.tx_time_offsets_ns[1] / 1e3:.1f} us, max "
+                 f"{c.tx_time_offsets_ns[2] / 1e3:.1f} us |")
+    lines += ["", "| cycles per tick | model mean | binary mean | (binary - model) / model: p1 | "
+              "median | p99 | max abs | within 5 % |", "|---|---:|---:|---:|---:|---:|---:|---:|"]
+    for task in (*TASKS, "work"):
+        r = rel if task == "work" else c.task_rel[task]
+        if task == "work":
+            mm = sum(c.task_means[t][0] for t in TASKS)
+            bm = sum(c.task_means[t][1] for t in TASKS)
+        else:
+            mm, bm = c.task_means[task]
+        within = sum(1 for x in r if abs(x) <= CYCLE_TOLERANCE) / len(r) if r else 0.0
+        lines.append(f"| {task} | {mm:.0f} | {bm:.0f} | {pct(_pct(r, 0.01))} | "
+                     f"{pct(_pct(r, 0.5))} | {pct(_pct(r, 0.99))} | "
+                     f"{100 * max((abs(x) for x in r), default=0):.1f} % | {100 * within:.1f} % |")
+    mi, bi = c.task_means["isr"]
+    lines.append(f"| isr (in the tick) | {mi:.0f} | {bi:.0f} | | | | | |")
+    if c.explained:
+        lines += ["", "differences explained (the same value, either side of a boundary):"]
+        lines += [f"- {d}" for d in c.explained]
+    if c.unexplained:
+        lines += ["", "differences NOT explained:"]
+        lines += [f"- {d}" for d in c.unexplained]
+    b = c.binary
+    if b:
+        lines += ["", f"binary: flash {b.get('flash_bytes')} B, SRAM {b.get('sram_static_bytes')} B "
+                  f"static + {b.get('stack_bytes')} B stack; simavr "
+                  f"{(b.get('simulated_mhz') or 0):.1f} MHz simulated, "
+                  f"{(b.get('real_time_factor') or 0):.2f}x real time with the lockstep; "
+                  f"replay wall: model {c.walls[0]:.1f} s, binary {c.walls[1]:.1f} s"]
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    from tools.avr.firmware import FirmwareBuildError
+    from tools.scenario import load_scenario
+
+    p = argparse.ArgumentParser(prog="python -m tools.avr.flight_conformance",
+                                description=__doc__.split("\n\n")[0])
+    p.add_argument("scenario", nargs="?", default="attitude_steps_faults")
+    p.add_argument("--duration", type=float, default=None, help="simulated seconds")
+    args = p.parse_args(argv)
+    try:
+        c = run_comparison(load_scenario(args.scenario), args.duration)
+    except FirmwareBuildError as err:
+        print(f"flight_conformance: {err}", file=sys.stderr)
+        return 2
+    print(format_comparison(c))
+    return 0 if not c.unexplained else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
