@@ -22,9 +22,10 @@ boundary: a record's t_ms one apart where the two ticks' clock reads straddle a 
 value taking effect one PWM period apart where the two writes straddle a BOTTOM. Anything
 else is unexplained (`Comparison.unexplained`).
 
-`python -m tools.avr.flight_conformance [SCENARIO] [--duration S] [--markdown]` prints the
-README's table; the default scenario is `attitude_steps_faults` (attitude steps with IMU
-corruption, a PPM loss and an IMU loss).
+`python -m tools.avr.flight_conformance [SCENARIO] [--duration S]` prints the README's table;
+the default scenario is `attitude_steps_faults` (attitude steps with IMU corruption, a PPM loss
+and an IMU loss). `--closed-loop` instead flies `hover` and `attitude_steps` closed loop with
+the model and with the binary and prints their figures side by side (`closed_loop`).
 """
 
 from __future__ import annotations
@@ -45,9 +46,14 @@ from hil_bridge.kaylion import VN100_BAUD
 from protocols.logrecord import decode_card
 
 __all__ = ["Window", "InputRecorder", "record_flight", "replay", "Replay", "Comparison",
-           "compare", "format_comparison", "CYCLE_TOLERANCE", "main"]
+           "compare", "format_comparison", "CYCLE_TOLERANCE", "CLOSED_LOOP",
+           "CLOSED_LOOP_TOLERANCE", "truth_difference", "flight_figures", "closed_loop",
+           "format_closed_loop", "main"]
 
 CYCLE_TOLERANCE = 0.05  # a tick's cycles, binary against model
+# the counters both keep (the binary's uint16 ones compared as such)
+COUNTERS = ("imu_good", "imu_crc_failures", "imu_header_failures", "imu_bytes_skipped", "state",
+            "imu_lost", "ppm_lost")
 
 
 @dataclass
@@ -130,9 +136,15 @@ def replay(cpu: Any, windows: list[Window]) -> Replay:
         data += out.tx_data
     wall = time.perf_counter() - started
     history = [list(h) for h in cpu.pwm.history]
-    extra = {}
-    if hasattr(cpu, "finish"):
+    extra: dict[str, Any] = {}
+    if hasattr(cpu, "finish"):  # the binary: its own counters, read from its RAM
         extra = cpu.finish()
+    else:  # the model: the same counters (hil_bridge/simavr.py firmware_state)
+        rx = cpu.imu_rx
+        extra = {"imu_good": rx.good, "imu_crc_failures": rx.crc_failures,
+                 "imu_header_failures": rx.header_failures,
+                 "imu_bytes_skipped": rx.bytes_skipped & 0xFFFF, "state": cpu.checks.state,
+                 "imu_lost": cpu.checks.imu_lost, "ppm_lost": cpu.ppm.lost}
     return Replay(times, bytes(data), history, list(cpu.ticks), wall, extra)
 
 
@@ -161,6 +173,8 @@ class Comparison:
     seconds: float
     tx_bytes: tuple[int, int]  # model, binary
     tx_identical: bool
+    tx_identical_to_end: bool  # identical up to the flight's end (the last byte either side)
+    counters: dict[str, tuple[Any, Any]]  # the parser's and the checks' counters: model, binary
     first_tx_difference: int | None
     record_differences: list[tuple[int, str, int, int]]  # (record, field, model, binary)
     tx_time_offsets_ns: tuple[float, float, float]  # binary - model: min, median, max
@@ -261,8 +275,24 @@ def compare(model: Replay, binary: Replay, layout_names: tuple[str, ...], second
     fw = FlightFirmware(s)
     good, bad = _explain(model, binary, ra, rb, diffs, fw.costs.cycles("fw_clock_read"),
                          s.f_cpu_hz // 1000, fw.pwm.period_cycles)
+    common = min(len(a), len(b))
+    if len(a) != len(b) and a[:common] == b[:common]:
+        # the flight ends between the two streams' stop bits of their last bytes
+        who, times = ("binary", binary.tx_times) if len(b) > len(a) else ("model", model.tx_times)
+        end_ns = round(seconds * 1e9)
+        spread = max((abs(o) for o in offsets), default=0)
+        extra = times[common:]
+        if all(t > end_ns - spread for t in extra):
+            good.append(f"TX: the {who}'s last {len(extra)} byte(s) end their stop bits "
+                        f"{(end_ns - extra[0]) / 1e3:.1f} us before the flight's end, inside the "
+                        f"streams' stop-bit offset ({spread / 1e3:.1f} us); the other's after it")
+        else:
+            bad.append(f"TX: the {who} sent {len(extra)} more byte(s), earlier than the end")
+    counters = {k: (model.extra.get(k), binary.extra.get(k)) for k in COUNTERS}
     return Comparison(
         seconds=seconds, tx_bytes=(len(a), len(b)), tx_identical=a == b,
+        tx_identical_to_end=a[:common] == b[:common] and not any(
+            x.startswith("TX:") for x in bad), counters=counters,
         first_tx_difference=first, record_differences=diffs,
         tx_time_offsets_ns=(min(offsets, default=0), statistics.median(offsets) if offsets
                             else 0, max(offsets, default=0)),
@@ -305,13 +335,17 @@ def format_comparison(c: Comparison) -> str:
         "| | model | binary | agreement |",
         "|---|---:|---:|---|",
         f"| TX bytes | {c.tx_bytes[0]} | {c.tx_bytes[1]} | "
-        + ("identical" if c.tx_identical else f"differ from byte {c.first_tx_difference}, "
+        + ("identical" if c.tx_identical else "identical to the flight's end (its last byte "
+           "either side of it)" if c.tx_identical_to_end and not c.record_differences
+           else f"differ from byte {c.first_tx_difference}, "
            f"{len({d[0] for d in c.record_differences})} records") + " |",
         f"| motor commands (OCR changes) | | | {'identical' if c.motors_identical else 'differ'} |",
     ]
     for bit, (m, b) in c.first_records.items():
         lines.append(f"| first record with {bit} | {m} | {b} | "
                      f"{'same' if m == b else 'differs'} |")
+    for k, (m, b) in c.counters.items():
+        lines.append(f"| {k} at the end | {m} | {b} | {'same' if m == b else 'differs'} |")
     lines.append(f"| TX stop-bit times, binary - model | | | min {c.tx_time_offsets_ns[0] / 1e3:.1f} us, "
                  f"median {c.tx_time_offsets_ns[1] / 1e3:.1f} us, max "
                  f"{c.tx_time_offsets_ns[2] / 1e3:.1f} us |")
@@ -346,6 +380,82 @@ def format_comparison(c: Comparison) -> str:
     return "\n".join(lines)
 
 
+# Closed loop (issue 13, item 3): `hover` and `attitude_steps` flown by the binary against the
+# model's own flight of the same scenario. The tolerances the tests hold them to (README):
+CLOSED_LOOP: dict[str, float] = {"hover": 12.0, "attitude_steps": 16.0}  # scenario -> seconds
+CLOSED_LOOP_TOLERANCE = {"z_m": 0.03, "phi_deg": 0.5, "theta_deg": 0.5}
+
+
+def truth_difference(a: dict[str, Any], b: dict[str, Any]) -> dict[str, float]:
+    """RMS of b - a over their common rows (truth arrays at the same plant step): height in
+    m, roll and pitch in degrees, and the largest |difference| of each."""
+    import numpy as np
+
+    n = min(len(a["t"]), len(b["t"]))
+    dz = b["z"][:n] - a["z"][:n]
+    out = {"z_m": float(np.sqrt(np.mean(dz ** 2))), "z_max_m": float(np.max(np.abs(dz)))}
+    for k in ("phi", "theta"):
+        d = np.degrees(b[k][:n] - a[k][:n])
+        out[f"{k}_deg"] = float(np.sqrt(np.mean(d ** 2)))
+        out[f"{k}_max_deg"] = float(np.max(np.abs(d)))
+    return out
+
+
+def flight_figures(tr: dict[str, Any]) -> dict[str, float]:
+    """A flight's figures the chapter's results rest on: peak and final height (m), the mean
+    roll in the roll step's last second and pitch in the pitch step's (deg, attitude_steps:
+    9-11 s and 13-15 s), the largest tilt in the air (deg)."""
+    import numpy as np
+
+    t, alt = tr["t"], -tr["z"]
+    tilt = np.degrees(np.maximum(abs(tr["phi"]), abs(tr["theta"])))
+    out = {"peak_m": float(alt.max()), "final_m": float(alt[t > t[-1] - 1.0].mean())}
+    roll = (t > 10.0) & (t < 11.0)
+    pitch = (t > 14.0) & (t < 15.0)
+    if roll.any() and pitch.any():
+        out["roll_step_deg"] = float(np.degrees(tr["phi"][roll]).mean())
+        out["pitch_step_deg"] = float(np.degrees(tr["theta"][pitch]).mean())
+    airborne = alt > 0.05
+    out["max_tilt_deg"] = float(tilt[airborne].max()) if airborne.any() else 0.0
+    return out
+
+
+def closed_loop(name: str, seconds: float) -> tuple[dict[str, float], dict[str, float],
+                                                     dict[str, float], float]:
+    """`name` flown closed loop by the model and by the binary: (model's figures, binary's,
+    their truth difference, the binary flight's real-time factor)."""
+    from tools.flight import Flight
+    from tools.outcome import truth_array
+    from tools.scenario import load_scenario
+
+    scenario = load_scenario(name)
+    m = Flight(scenario, duration_s=seconds).run()
+    started = time.perf_counter()
+    b = Flight(scenario, duration_s=seconds, board="simavr").run()
+    wall = time.perf_counter() - started
+    tm = truth_array(m.truth, m.truth_columns)
+    tb = truth_array(b.truth, b.truth_columns)
+    return flight_figures(tm), flight_figures(tb), truth_difference(tm, tb), seconds / wall
+
+
+def format_closed_loop(rows: list[tuple[str, float, tuple]]) -> str:
+    """The closed-loop table (Markdown): per scenario the model's and the binary's figures."""
+    lines = ["| flight | figure | model | binary |", "|---|---|---:|---:|"]
+    for name, seconds, (fm, fb, diff, _rt) in rows:
+        for k in fm:
+            lines.append(f"| {name} ({seconds:.0f} s) | {k} | {fm[k]:.3f} | {fb[k]:.3f} |")
+        lines.append(f"| {name} | RMS difference: height / roll / pitch | | "
+                     f"{100 * diff['z_m']:.2f} cm / {diff['phi_deg']:.3f} deg / "
+                     f"{diff['theta_deg']:.3f} deg |")
+        lines.append(f"| {name} | largest difference: height / roll / pitch | | "
+                     f"{100 * diff['z_max_m']:.2f} cm / {diff['phi_max_deg']:.3f} deg / "
+                     f"{diff['theta_max_deg']:.3f} deg |")
+    tol = CLOSED_LOOP_TOLERANCE
+    lines += ["", f"tolerance (the tests): RMS height {100 * tol['z_m']:.0f} cm, roll and pitch "
+              f"{tol['phi_deg']} deg"]
+    return "\n".join(lines)
+
+
 def main(argv: list[str] | None = None) -> int:
     from tools.avr.firmware import FirmwareBuildError
     from tools.scenario import load_scenario
@@ -354,8 +464,15 @@ def main(argv: list[str] | None = None) -> int:
                                 description=__doc__.split("\n\n")[0])
     p.add_argument("scenario", nargs="?", default="attitude_steps_faults")
     p.add_argument("--duration", type=float, default=None, help="simulated seconds")
+    p.add_argument("--closed-loop", action="store_true",
+                   help="instead: hover and attitude_steps flown closed loop by the model and "
+                        "by the binary, their figures side by side")
     args = p.parse_args(argv)
     try:
+        if args.closed_loop:
+            rows = [(name, secs, closed_loop(name, secs)) for name, secs in CLOSED_LOOP.items()]
+            print(format_closed_loop(rows))
+            return 0
         c = run_comparison(load_scenario(args.scenario), args.duration)
     except FirmwareBuildError as err:
         print(f"flight_conformance: {err}", file=sys.stderr)
