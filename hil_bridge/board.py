@@ -1,7 +1,8 @@
 """The firmware model as a flight board behind a serial port, in real time; and its replay.
 
-`kaylion board` (tools/board_cmd.py): the ATmega328P model with the flight firmware
-(`firmware_model.flight_firmware.FlightFirmware`), its one USART on a port: what arrives on the
+`kaylion board` (tools/hil_cmd.py): the ATmega328P model with the flight firmware
+(`firmware_model.flight_firmware.FlightFirmware`), or with `--simavr` the flight binary on
+simavr (`hil_bridge.simavr.SimavrFlightCpu`, the same pins), its one USART on a port: what arrives on the
 port is its RXD (the VN-100's bytes, from `kaylion hil` or a real sensor), its TXD (the log
 stream) goes out on the port at the firmware's baud, and on to an OpenLog model writing the
 board's own card, as the real logger on that line would. Its sticks come from a PCTx stand-in
@@ -27,9 +28,9 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
-from firmware_model.flight_firmware import FlightFirmware
 from firmware_model.openlog_firmware import OpenLogDevice
 from firmware_model.uart_sampling import SenderBaud
+from firmware_model.usart import usart_setting_for
 from hil_bridge.boards import PWM_PINS, FlightCpu, OpenLog
 from hil_bridge.capture import Capture, CaptureWriter
 from hil_bridge.endpoints import PctxIn, UartIn, UartOut
@@ -106,7 +107,7 @@ class CaptureFeed:
 @dataclass
 class BoardSide:
     components: list[Component]
-    firmware: FlightFirmware
+    firmware: Any  # FlightFirmware, or the binary on simavr (hil_bridge/simavr.py)
     openlog: OpenLogDevice
     uart_out: UartOut | None
     uart_in: UartIn | None
@@ -126,7 +127,7 @@ class _TxRecorder:
         self.into.append((list(times), bytes(data)))
 
 
-def wire_board(*, firmware: FlightFirmware, openlog: OpenLogDevice, clock: WallClock,
+def wire_board(*, firmware: Any, openlog: OpenLogDevice, clock: WallClock,
                uart: Any = None, radio: Any = None,
                sticks: Callable[[int], list[float]] | None = None,
                channel_order: list[int] | None = None, rest_us: list[float] | None = None,
@@ -136,7 +137,7 @@ def wire_board(*, firmware: FlightFirmware, openlog: OpenLogDevice, clock: WallC
     `replay`, the capture's RX (and radio) chunks in emulated time. Sticks: the radio when
     there is one (or the capture has radio chunks), else `sticks` through `channel_order`."""
     s = firmware.settings
-    setting = firmware.usart.setting
+    setting = usart_setting_for(s.f_cpu_hz, s.baud)
     tx_baud = SenderBaud.of_avr(s.f_cpu_hz, setting.ubrr, setting.u2x)
     byte_ns = setting.byte_ns()
     vn_byte_ns = 10 * 1_000_000_000 // VN100_BAUD

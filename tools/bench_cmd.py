@@ -1,6 +1,7 @@
 """`kaylion bench`: how fast the emulated flight runs, and where the wall time goes
 (tools/bench.py: what is flown and measured); with `--hil`, how well the real-time loop keeps
-time against the virtual board (tools/bench_hil.py: jitter, latency, CPU)."""
+time against the virtual board (tools/bench_hil.py: jitter, latency, CPU); with `--simavr`, how
+fast the flight binary runs on simavr (tools/avr/board.py `bench_simavr`)."""
 
 from __future__ import annotations
 
@@ -26,6 +27,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--hil", action="store_true",
                    help="measure the real-time loop instead: the PC side against "
                    "`kaylion board --pty` (send jitter, latency, CPU)")
+    p.add_argument("--simavr", action="store_true",
+                   help="measure the flight binary on simavr instead (tools/avr/board.py): "
+                   "simulated MHz, the lockstep's round trip, real-time factors")
     p.add_argument("--plant-rate", type=int, default=DEFAULT_PLANT_RATE_HZ,
                    help=f"plant integration rate in Hz (default {DEFAULT_PLANT_RATE_HZ})")
     p.add_argument("--repeat", type=int, default=1, help="runs of each kind, the best is kept")
@@ -36,6 +40,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     if args.hil:
         return run_hil_bench(args)
+    if args.simavr:
+        return run_simavr_bench(args)
     if args.seconds is None:
         args.seconds = 60.0
     if not 0.01 <= args.seconds <= 24 * 3600:
@@ -47,6 +53,16 @@ def run(args: argparse.Namespace) -> int:
         raise UsageError(f"--repeat: must be 1..100, got {args.repeat}")
     report = bench(args.scenario or BENCH_SCENARIO, args.seconds, args.plant_rate, args.repeat)
     return _print(report, format_report, args.json)
+
+
+def run_simavr_bench(args: argparse.Namespace) -> int:
+    from tools.avr.board import bench_simavr, format_bench_simavr
+
+    seconds = 20.0 if args.seconds is None else args.seconds
+    if not 0.1 <= seconds <= 3600:
+        raise UsageError(f"--seconds: must be 0.1..3600 s with --simavr, got {seconds}")
+    report = bench_simavr(args.scenario or BENCH_SCENARIO, seconds)
+    return _print(report, format_bench_simavr, args.json)
 
 
 def _print(report: dict, lines: Callable[[dict], list[str]], as_json: bool) -> int:

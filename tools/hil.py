@@ -256,17 +256,22 @@ class BoardRun:
     duration_ns: int
 
 
-def _board_parts(scenario: Scenario, seed: int, card: SdCard | None,
-                 radio: bool) -> tuple[FlightFirmware, OpenLogDevice, SdCard, dict[str, Any]]:
+def _board_parts(scenario: Scenario, seed: int, card: SdCard | None, radio: bool,
+                 simavr: bool = False) -> tuple[Any, OpenLogDevice, SdCard, dict[str, Any]]:
     s = firmware_settings(scenario)
     if scenario.pilot is not None and not radio:
         raise UsageError(f"{scenario.source}: its throttle comes from the ground station's "
                          "height hold, which needs the plant's truth: run the board with a "
                          "radio (--radio) and the ground station on the PC (kaylion hil)")
     rng = np.random.default_rng(seed)
-    fw = FlightFirmware(s)
+    if simavr:  # the flight binary on simavr (tools/avr/board.py) in the model's place
+        from tools.avr.board import simavr_flight_cpu
+
+        fw: Any = simavr_flight_cpu(s)
+    else:
+        fw = FlightFirmware(s)
     card = prepare_card(card if card is not None else SdCard(), s.baud)
-    setting = fw.usart.setting
+    setting = usart_setting_for(s.f_cpu_hz, s.baud)
     ol = OpenLogDevice(card, SenderBaud.of_avr(s.f_cpu_hz, setting.ubrr, setting.u2x),
                        seed=int(rng.integers(2**31)))
     rest = [float(REST_US[ch]) for ch in ("throttle", "aileron", "elevator", "rudder",
@@ -280,11 +285,13 @@ def _board_parts(scenario: Scenario, seed: int, card: SdCard | None,
 def run_board(scenario: Scenario, uart: Any, *, radio: Any = None, seed: int | None = None,
               duration_s: float | None = None, clock: WallClock | None = None,
               capture_path: str | Path | None = None, card: SdCard | None = None,
-              status: Callable[[BoardSide, float], None] | None = None) -> BoardRun:
-    """The firmware model as a board on `uart` (hil_bridge/board.py), in real time."""
+              status: Callable[[BoardSide, float], None] | None = None,
+              simavr: bool = False) -> BoardRun:
+    """The firmware model (or, `simavr`, the flight binary on simavr) as a board on `uart`
+    (hil_bridge/board.py), in real time."""
     clock = clock or WallClock()
     seed = scenario.seed if seed is None else seed
-    fw, ol, card, sticks = _board_parts(scenario, seed, card, radio is not None)
+    fw, ol, card, sticks = _board_parts(scenario, seed, card, radio is not None, simavr)
     capture = None
     if capture_path is not None:
         capture = CaptureWriter(capture_path, _capture_header(
@@ -303,6 +310,8 @@ def run_board(scenario: Scenario, uart: Any, *, radio: Any = None, seed: int | N
     finally:
         if capture is not None:
             capture.close()
+        if simavr:
+            fw.finish()
     return BoardRun(side, card, sim.interrupted, duration_ns)
 
 

@@ -1,14 +1,15 @@
 """`kaylion hil`, `kaylion board`, `kaylion replay`: hardware in the loop (tools/hil.py).
 
     kaylion hil --port URL [--pctx usb|PATH|URL|none] [SCENARIO] [--duration S] [--out DIR]
-    kaylion board (--pty | --port URL) [--radio URL] [SCENARIO] [--duration S] [--out DIR]
+    kaylion board (--pty | --port URL) [--radio URL] [--simavr] [SCENARIO] [--duration S] [--out DIR]
     kaylion replay CAPTURE --out DIR
     kaylion imu --port URL [--configure] [--record CAPTURE] [--duration S]
 
 `hil` is the PC side: the emulated vehicle (plant, VN-100, ESCs, motors, sticks) driving a
 flight board on the port in real time; it writes DIR as `kaylion fly` does, the card from the
-board's log stream, and link.json (the link report). `board` is the firmware model as that
-board, behind a port or a pseudo-terminal it makes (`--pty` prints the paths of the UART and
+board's log stream, and link.json (the link report). `board` is the firmware model (or with
+`--simavr` the flight binary run on simavr) as that board, behind a port or a pseudo-terminal
+it makes (`--pty` prints the paths of the UART and
 the radio first, one line each). `replay` feeds a capture's recorded input stream into the
 firmware model in emulated time and says where its log and the capture's differ. `--record
 CAPTURE` on `hil` and `board` writes every byte of each direction with its time
@@ -147,21 +148,31 @@ def cmd_board(args: argparse.Namespace) -> int:
         radio = open_uart(args.radio, 115200, clock) if args.radio != "none" else None
     card = read_card(out / "sd") if out is not None else None
     run = run_board(scenario, uart, radio=radio, seed=args.seed, duration_s=duration,
-                    clock=clock, capture_path=args.record, card=card)
+                    clock=clock, capture_path=args.record, card=card, simavr=args.simavr)
     for p in pairs:
         p.close()
     fw = run.side.firmware
-    print(f"board: {len(fw.ticks)} ticks, imu good {fw.imu_rx.good} crc fail "
-          f"{fw.imu_rx.crc_failures}, ppm frames {fw.ppm.frames_ok}, log records "
-          f"{fw.logger.records}, ends {STATE_NAMES.get(fw.checks.state, fw.checks.state)}")
+    seconds = run.duration_ns / 1e9
+    if args.simavr:
+        st = fw.final
+        print(f"board (the flight binary on simavr): {len(fw.ticks)} ticks, imu good "
+              f"{st['imu_good']} crc fail {st['imu_crc_failures']}, log records "
+              f"{st['log_records']}, ends {STATE_NAMES.get(st['state'], st['state'])}; simavr "
+              f"{fw.now / fw.wall_s / 1e6:.1f} MHz, {seconds / fw.wall_s:.2f}x real time in its "
+              "windows")
+    else:
+        print(f"board: {len(fw.ticks)} ticks, imu good {fw.imu_rx.good} crc fail "
+              f"{fw.imu_rx.crc_failures}, ppm frames {fw.ppm.frames_ok}, log records "
+              f"{fw.logger.records}, ends {STATE_NAMES.get(fw.checks.state, fw.checks.state)}")
     if out is not None:
         sd = out / "sd"
         sd.mkdir(parents=True, exist_ok=True)
         for name, data in run.card.snapshot().items():
             (sd / name).write_bytes(data)
-        from tools.budget import budget_report
+        from tools.budget import binary_budget_report, budget_report
 
-        budget = budget_report(fw, run.duration_ns / 1e9)
+        budget = (binary_budget_report(fw, seconds) if args.simavr
+                  else budget_report(fw, seconds))
         (out / "budget.json").write_text(json.dumps(budget, indent=2, sort_keys=True) + "\n")
         print(f"wrote {sd}, {out / 'budget.json'}")
     return 130 if run.interrupted else 0
@@ -280,6 +291,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     b.add_argument("--seed", type=int, default=None)
     b.add_argument("--out", type=Path, default=None, help="write the board's card and budget")
     b.add_argument("--record", type=Path, default=None, metavar="CAPTURE")
+    b.add_argument("--simavr", action="store_true",
+                   help="the flight firmware's binary (avr-gcc, run on simavr) as the board, "
+                        "not the model")
     b.set_defaults(func=cmd_board)
 
     r = subparsers.add_parser(

@@ -1,0 +1,57 @@
+"""`kaylion board --simavr --pty`: the flight binary on simavr, in real time, its USART0 on a
+pseudo-terminal, driven by `kaylion hil` as the real board would be (two processes, a pty pair
+each for the UART and the radio), as tests/hil_bridge/test_hil.py drives the model's board."""
+
+from __future__ import annotations
+
+import csv
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from tests.conformance.avr_required import require_avr_tools
+
+require_avr_tools()
+
+pytestmark = pytest.mark.avr
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def test_hil_flies_the_binary_behind_a_pty(tmp_path: Path) -> None:
+    board = subprocess.Popen(
+        [sys.executable, "-m", "tools", "board", "--pty", "--simavr", "--duration", "16",
+         "--out", str(tmp_path / "board")],
+        cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        uart = board.stdout.readline().split()[1]
+        radio = board.stdout.readline().split()[1]
+        hil = subprocess.run(
+            [sys.executable, "-m", "tools", "hil", "--port", uart, "--pctx", radio,
+             "--duration", "12", "--out", str(tmp_path / "pc")],
+            cwd=ROOT, capture_output=True, text=True, timeout=120)
+        assert hil.returncode == 0, hil.stderr
+        board.wait(timeout=60)
+        said = board.stdout.read()
+        assert board.returncode == 0, board.stderr.read()
+    finally:
+        if board.poll() is None:
+            board.kill()
+            board.wait()
+        for stream in (board.stdout, board.stderr):
+            stream.close()
+    assert "the flight binary on simavr" in said and "MHz" in said, said
+    with (tmp_path / "pc" / "truth.csv").open() as fh:
+        rows = [(float(r["t"]), -float(r["z"])) for r in csv.DictReader(fh)]
+    # it took off towards the 1 m target; how well it holds there depends on this machine
+    # keeping the binary in real time (simavr runs it at 1.3-2.4x on 2 shared cores: the
+    # README's figures), which a test cannot promise, so it is not asserted here: the closed
+    # loop's tolerances are tests/conformance/test_flight_binary.py's, in emulated time
+    assert max(a for _, a in rows) > 0.5, "it took off"
+    link = json.loads((tmp_path / "pc" / "link.json").read_text())
+    assert link["records_received"] > 300 and link["crc_failures"] == 0
+    # the board's own card, written by the OpenLog on the binary's TX line
+    assert (tmp_path / "board" / "sd" / "LOG00000.TXT").stat().st_size > 10_000
