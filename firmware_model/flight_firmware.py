@@ -299,9 +299,23 @@ class FlightFirmware(Atmega328p):
             stop = deadline if deadline < limit else limit
             if not self._service_until(stop, want=want):
                 if deadline <= limit and self.now >= deadline:
-                    self._start_tick(0, None, timer=False)
+                    if usart.rx_ring:
+                        # the C parsed the bytes that came before the deadline as they came;
+                        # its tick runs once that work is done (at once if it was)
+                        self._idle_parse(watchdog=True)
+                    else:
+                        self._start_tick(0, None, timer=False)
                     return True
                 return False
+        self._idle_parse(watchdog=False)
+        return True
+
+    def _idle_parse(self, watchdog: bool) -> None:
+        """The IMU-paced idle loop parses the RX ring's bytes up to the end of a good packet;
+        queue the work that could not hide in the gaps between the bytes, then the tick when a
+        packet completed (or, `watchdog`, the watchdog's tick that is due)."""
+        usart = self.usart
+        rx = self.imu_rx
         data, times = usart.rx_take()
         cycles, samples, consumed = rx.feed(data, stop_after_packet=True)
         if consumed < len(data):
@@ -330,10 +344,18 @@ class FlightFirmware(Atmega328p):
             self._next_tick_late = late
             self._next_tick_sample = samples[-1]
             self._script.append([visible, _END_START_TICK])
+        elif watchdog:
+            # the work ends `visible` after the last byte came; the deadline (now) is later
+            left = last_put + visible - self.now
+            if left > 0:  # busy as it passed: the tick when the parse ends, on the clock
+                self._next_tick_late = 0
+                self._next_tick_sample = None
+                self._script.append([left, _END_START_TICK])
+            else:  # waiting: the tick at the deadline
+                self._start_tick(0, None, timer=False)
         else:
             self._idle_since = self.now
             self._script.append([visible, _END_NOTHING])
-        return True
 
     def _boot_step(self, limit: int) -> bool:
         usart = self.usart

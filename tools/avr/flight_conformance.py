@@ -14,7 +14,10 @@ given exactly those windows, open loop (`replay`), and compared:
   (`PwmOutputs.history`), equal or not;
 - cycles: per tick, the work of each task and their sum, binary against model (the binary's
   as its task markers bracket them, flight.h), as a distribution of the relative difference;
-- faults: the record at which each first shows failsafe, PPM lost and IMU lost.
+- faults: the record at which each first shows failsafe, PPM lost and IMU lost; and the
+  parser's and the checks' counters at the end (the replay runs DRAIN_NS past the last window
+  with no input, so both have parsed every byte: the model takes a packet's bytes when they
+  are all there, the binary as they come).
 
 A difference is explained when it is the same value at a time the two put on either side of a
 boundary: a record's t_ms one apart where the two ticks' clock reads straddle a millisecond
@@ -117,21 +120,32 @@ class Replay:
     motor_history: list[list[tuple[int, int]]]  # per PWM channel: (effective cycle, OCR)
     ticks: list[TickRecord]
     wall_s: float
+    end_ns: int = 0  # what it was run to
     extra: dict[str, Any] = field(default_factory=dict)
 
 
-def replay(cpu: Any, windows: list[Window]) -> Replay:
-    """Feed `windows` to `cpu` (anything with the flight CPU's pins) as the loop did."""
+DRAIN_NS = 20_000_000  # after the last window, this long without input (module docstring)
+
+
+def replay(cpu: Any, windows: list[Window], drain_ns: int = DRAIN_NS) -> Replay:
+    """Feed `windows` to `cpu` (anything with the flight CPU's pins) as the loop did, then run
+    it `drain_ns` further with no input, so that the bytes still arriving at the end are
+    parsed by both CPUs before their counters are read (the model parses a packet's bytes
+    when they are all there, the binary as they come)."""
     cpu.listen_to(SenderBaud(VN100_BAUD))
     times: list[int] = []
     data = bytearray()
     started = time.perf_counter()
-    for w in windows:
-        if w.rx_times:
+    ends = [w.t_end_ns for w in windows]
+    if windows and drain_ns > 0:
+        ends.append(windows[-1].t_end_ns + drain_ns)
+    for i, t_end in enumerate(ends):
+        w = windows[i] if i < len(windows) else None
+        if w is not None and w.rx_times:
             cpu.uart_rx_block(w.rx_times, w.rx_data)
-        if w.icp_times:
+        if w is not None and w.icp_times:
             cpu.icp1_edges(w.icp_level, w.icp_times)
-        out = cpu.run_until(w.t_end_ns)
+        out = cpu.run_until(t_end)
         times.extend(out.tx_times)
         data += out.tx_data
     wall = time.perf_counter() - started
@@ -145,7 +159,8 @@ def replay(cpu: Any, windows: list[Window]) -> Replay:
                  "imu_header_failures": rx.header_failures,
                  "imu_bytes_skipped": rx.bytes_skipped & 0xFFFF, "state": cpu.checks.state,
                  "imu_lost": cpu.checks.imu_lost, "ppm_lost": cpu.ppm.lost}
-    return Replay(times, bytes(data), history, list(cpu.ticks), wall, extra)
+    return Replay(times, bytes(data), history, list(cpu.ticks), wall, ends[-1] if ends else 0,
+                  extra)
 
 
 def _records(tx: bytes) -> dict[int, tuple[int, ...]]:
@@ -276,23 +291,25 @@ def compare(model: Replay, binary: Replay, layout_names: tuple[str, ...], second
     good, bad = _explain(model, binary, ra, rb, diffs, fw.costs.cycles("fw_clock_read"),
                          s.f_cpu_hz // 1000, fw.pwm.period_cycles)
     common = min(len(a), len(b))
-    if len(a) != len(b) and a[:common] == b[:common]:
+    if len(a) != len(b):
         # the flight ends between the two streams' stop bits of their last bytes
         who, times = ("binary", binary.tx_times) if len(b) > len(a) else ("model", model.tx_times)
-        end_ns = round(seconds * 1e9)
+        end_ns = model.end_ns
         spread = max((abs(o) for o in offsets), default=0)
         extra = times[common:]
         if all(t > end_ns - spread for t in extra):
             good.append(f"TX: the {who}'s last {len(extra)} byte(s) end their stop bits "
-                        f"{(end_ns - extra[0]) / 1e3:.1f} us before the flight's end, inside the "
+                        f"{(end_ns - extra[0]) / 1e3:.1f} us before the replay's end, inside the "
                         f"streams' stop-bit offset ({spread / 1e3:.1f} us); the other's after it")
         else:
             bad.append(f"TX: the {who} sent {len(extra)} more byte(s), earlier than the end")
     counters = {k: (model.extra.get(k), binary.extra.get(k)) for k in COUNTERS}
     return Comparison(
         seconds=seconds, tx_bytes=(len(a), len(b)), tx_identical=a == b,
-        tx_identical_to_end=a[:common] == b[:common] and not any(
-            x.startswith("TX:") for x in bad), counters=counters,
+        tx_identical_to_end=not any(x.startswith("TX:") for x in bad) and all(
+            d[1] == "t_ms" for d in diffs) and (a[:common] == b[:common] or len(
+                {d[0] for d in diffs}) == len([x for x in good if x.startswith("record")])),
+        counters=counters,
         first_tx_difference=first, record_differences=diffs,
         tx_time_offsets_ns=(min(offsets, default=0), statistics.median(offsets) if offsets
                             else 0, max(offsets, default=0)),
