@@ -19,19 +19,20 @@ require_avr_tools()
 pytestmark = pytest.mark.avr
 
 ROOT = Path(__file__).resolve().parents[2]
+SCENARIO = ROOT / "tests" / "data" / "pty_hover.toml"  # hover, the IMU timeout at 1 s
 
 
 def test_hil_flies_the_binary_behind_a_pty(tmp_path: Path) -> None:
     board = subprocess.Popen(
-        [sys.executable, "-m", "tools", "board", "--pty", "--simavr", "--duration", "16",
-         "--out", str(tmp_path / "board")],
+        [sys.executable, "-m", "tools", "board", str(SCENARIO), "--pty", "--simavr",
+         "--duration", "16", "--out", str(tmp_path / "board")],
         cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         uart = board.stdout.readline().split()[1]
         radio = board.stdout.readline().split()[1]
         hil = subprocess.run(
-            [sys.executable, "-m", "tools", "hil", "--port", uart, "--pctx", radio,
-             "--duration", "12", "--out", str(tmp_path / "pc")],
+            [sys.executable, "-m", "tools", "hil", str(SCENARIO), "--port", uart, "--pctx",
+             radio, "--duration", "12", "--out", str(tmp_path / "pc")],
             cwd=ROOT, capture_output=True, text=True, timeout=120)
         assert hil.returncode == 0, hil.stderr
         board.wait(timeout=60)
@@ -50,8 +51,20 @@ def test_hil_flies_the_binary_behind_a_pty(tmp_path: Path) -> None:
     # keeping the binary in real time (simavr runs it at 1.3-2.4x on 2 shared cores: the
     # README's figures), which a test cannot promise, so it is not asserted here: the closed
     # loop's tolerances are tests/conformance/test_flight_binary.py's, in emulated time
-    assert max(a for _, a in rows) > 0.5, "it took off"
+    assert max(a for _, a in rows) > 0.5, f"it took off: {hil.stdout} / {said}"
     link = json.loads((tmp_path / "pc" / "link.json").read_text())
     assert link["records_received"] > 300 and link["crc_failures"] == 0
     # the board's own card, written by the OpenLog on the binary's TX line
     assert (tmp_path / "board" / "sd" / "LOG00000.TXT").stat().st_size > 10_000
+
+
+def test_the_speed_benchmark_prints_its_figures(capsys: pytest.CaptureFixture[str]) -> None:
+    """`kaylion bench --simavr`: the figures are printed, not asserted (they are this machine's)."""
+    from tools.cli import main
+
+    assert main(["bench", "--simavr", "--seconds", "0.5", "--json"]) == 0
+    report = json.loads(capsys.readouterr().out)
+    assert report["windows"] == 100  # 0.5 s of 5 ms steps
+    assert report["simavr_mhz"] >= report["simulated_mhz"] > 0
+    assert 0 < report["lockstep_share"] < 1 and report["round_trip_us"] > 0
+    assert main(["bench", "--simavr", "--seconds", "0"]) == 2

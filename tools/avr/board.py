@@ -51,7 +51,9 @@ def bench_simavr(scenario_name: str = "bench", seconds: float = 20.0,
     round_trip_us, windows (run_until calls of the flight), lockstep_share (of the runner's
     wall time, the round trips), runner_real_time (simulated seconds per wall second in the
     runner's windows, lockstep included), flight_real_time (the whole co-simulated flight:
-    plant, sensor, ESCs, OpenLog and the loop around the runner), seconds, f_cpu_mhz."""
+    plant, sensor, ESCs, OpenLog and the loop around the runner), seconds, f_cpu_mhz, and the
+    machine's load average as it started, with its CPU count."""
+    import os
     import time
 
     from tools.flight import Flight
@@ -61,6 +63,7 @@ def bench_simavr(scenario_name: str = "bench", seconds: float = 20.0,
     cpu = flight.firmware
     counting = _CountingWindows(cpu)
     flight.vehicle.avr.cpu = counting
+    load = os.getloadavg()[0]
     started = time.perf_counter()
     try:
         flight.simulation.run(flight.duration_ns, None, None)
@@ -79,13 +82,14 @@ def bench_simavr(scenario_name: str = "bench", seconds: float = 20.0,
             "simavr_mhz": cycles / pure / 1e6 if pure > 0 else float("nan"),
             "round_trip_us": trip * 1e6, "lockstep_share": windows * trip / runner_wall,
             "runner_real_time": sim_s / runner_wall, "flight_real_time": sim_s / wall,
-            "f_cpu_mhz": flight.settings.f_cpu_hz / 1e6}
+            "f_cpu_mhz": flight.settings.f_cpu_hz / 1e6, "load_average": load,
+            "cpus": os.cpu_count() or 0}
 
 
 def format_bench_simavr(r: dict[str, float]) -> list[str]:
     return [
         f"the flight binary on simavr: {r['seconds']:.0f} s of bench flight, {r['windows']:.0f} "
-        "lockstep windows",
+        f"lockstep windows (load average {r['load_average']:.2f} on {r['cpus']:.0f} CPUs)",
         f"simavr: {r['simavr_mhz']:.1f} MHz simulated without the round trips, "
         f"{r['simulated_mhz']:.1f} MHz with them ({r['round_trip_us']:.1f} us a round trip, "
         f"{100 * r['lockstep_share']:.1f} % of the runner's time)",

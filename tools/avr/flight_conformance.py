@@ -340,6 +340,25 @@ def run_comparison(scenario: Any, duration_s: float | None = None,
     return compare(model, binary, names, seconds, extra, settings)
 
 
+def _motor_agreement(c: Comparison) -> str:
+    if c.motors_identical:
+        return "identical"
+    if not any(x.startswith("motor") for x in c.unexplained):
+        return "the same values in the same order; a few a PWM period apart, explained below"
+    return "differ"
+
+
+def _tx_agreement(c: Comparison) -> str:
+    records = len({d[0] for d in c.record_differences})
+    if c.tx_identical:
+        return "identical"
+    if c.tx_identical_to_end and not records:
+        return "identical to the replay's end (its last byte either side of it)"
+    if c.tx_identical_to_end:
+        return f"identical but for {records} records' t_ms, each explained below"
+    return f"differ from byte {c.first_tx_difference}, {records} records"
+
+
 def format_comparison(c: Comparison) -> str:
     """The comparison as the README shows it (Markdown)."""
     def pct(x: float) -> str:
@@ -352,11 +371,8 @@ def format_comparison(c: Comparison) -> str:
         "| | model | binary | agreement |",
         "|---|---:|---:|---|",
         f"| TX bytes | {c.tx_bytes[0]} | {c.tx_bytes[1]} | "
-        + ("identical" if c.tx_identical else "identical to the flight's end (its last byte "
-           "either side of it)" if c.tx_identical_to_end and not c.record_differences
-           else f"differ from byte {c.first_tx_difference}, "
-           f"{len({d[0] for d in c.record_differences})} records") + " |",
-        f"| motor commands (OCR changes) | | | {'identical' if c.motors_identical else 'differ'} |",
+        + _tx_agreement(c) + " |",
+        f"| motor commands (OCR changes) | | | {_motor_agreement(c)} |",
     ]
     for bit, (m, b) in c.first_records.items():
         lines.append(f"| first record with {bit} | {m} | {b} | "
@@ -375,12 +391,16 @@ def format_comparison(c: Comparison) -> str:
             bm = sum(c.task_means[t][1] for t in TASKS)
         else:
             mm, bm = c.task_means[task]
-        within = sum(1 for x in r if abs(x) <= CYCLE_TOLERANCE) / len(r) if r else 0.0
+        within = sum(1 for x in r if abs(x) <= CYCLE_TOLERANCE)
         lines.append(f"| {task} | {mm:.0f} | {bm:.0f} | {pct(_pct(r, 0.01))} | "
                      f"{pct(_pct(r, 0.5))} | {pct(_pct(r, 0.99))} | "
-                     f"{100 * max((abs(x) for x in r), default=0):.1f} % | {100 * within:.1f} % |")
+                     f"{100 * max((abs(x) for x in r), default=0):.1f} % | {within} of {len(r)} |")
     mi, bi = c.task_means["isr"]
     lines.append(f"| isr (in the tick) | {mi:.0f} | {bi:.0f} | | | | | |")
+    outside = [i for i, x in enumerate(rel) if abs(x) > CYCLE_TOLERANCE]
+    if outside:
+        lines += ["", "ticks outside 5 %: " + ", ".join(
+            f"#{i} ({pct(rel[i])})" for i in outside[:12]) + (" ..." if len(outside) > 12 else "")]
     if c.explained:
         lines += ["", "differences explained (the same value, either side of a boundary):"]
         lines += [f"- {d}" for d in c.explained]
