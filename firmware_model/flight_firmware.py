@@ -34,7 +34,7 @@ from __future__ import annotations
 from typing import Final
 
 from firmware_model.atmega328p import Atmega328p, FirmwareInputError, FirmwareOutputs
-from firmware_model.checks import FAILSAFE, FLAG_LATE, FLAG_LOG_DROPPED, FlightChecks
+from firmware_model.checks import DISARMED, FAILSAFE, FLAG_LATE, FLAG_LOG_DROPPED, FlightChecks
 from firmware_model.cycles import CostTable, default_costs
 from firmware_model.interrupts import VECTORS, InterruptSource
 from firmware_model.logger import FlightLogger
@@ -165,6 +165,10 @@ class FlightFirmware(Atmega328p):
         self._failsafe_throttle_us = s.failsafe_throttle_us
         self._arm_throttle_low_us = s.arm_throttle_low_us
         self._log_always = s.log_when == "always"
+        # the axes whose command goes into the mixer reversed (settings roll_sign etc.)
+        self._roll_reversed = s.roll_sign < 0
+        self._pitch_reversed = s.pitch_sign < 0
+        self._yaw_reversed = s.yaw_sign < 0
 
         # cached kernel totals (cycles), from the cost table
         self._compa_isr = self.costs.total(COMPA_OPS)
@@ -231,6 +235,10 @@ class FlightFirmware(Atmega328p):
         self._pending_imu_bytes = 0
         self.imu: ImuSample | None = None
         self.ticks: list[TickRecord] = []
+        # (start cycle of the tick, new state) each time the checks change the arming state
+        # (firmware_model.checks: DISARMED, ARMED, FAILSAFE); it starts DISARMED
+        self.state_changes: list[tuple[int, int]] = []
+        self._state_prev = DISARMED
         self._ticks_done = 0
         # the tick in progress, from _start_tick to _end_tick (fields of its TickRecord)
         self._in_tick = False
@@ -433,6 +441,9 @@ class FlightFirmware(Atmega328p):
         ppm_lost = ppm.lost
         # (3) checks
         checks_cycles = checks.update(now_ticks, ppm_lost, thr, rud)
+        if checks.state != self._state_prev:  # rare: a trace's armed and failsafe lines
+            self._state_prev = checks.state
+            self.state_changes.append((start, checks.state))
         enabled = checks.motors_enabled
         # (4) control
         imu = self.imu
@@ -457,6 +468,12 @@ class FlightFirmware(Atmega328p):
             u_roll = pid_roll.step(sp_roll, imu.roll, imu.p)
             u_pitch = pid_pitch.step(sp_pitch, imu.pitch, imu.q)
             u_yaw = pid_yaw.step(sp_yaw, imu.yaw, imu.r)
+            if self._roll_reversed:
+                u_roll = -u_roll
+            if self._pitch_reversed:
+                u_pitch = -u_pitch
+            if self._yaw_reversed:
+                u_yaw = -u_yaw
         else:
             u_roll = u_pitch = u_yaw = 0
         if not enabled:

@@ -1,12 +1,15 @@
 """The sticks' way to the flight CPU: ground station, transmitter, radio link and receiver.
 
 - `GroundStation`: the chapter's indoor autonomous mode, closing the height loop from
-  VICON-like position truth (`vicon`, a BodyLine) and putting its throttle on the trainer
-  port (`pctx`, a ValueLine of the throttle in us, or None outside its window), as the PCTx
-  cable does. Floats are fine here: this is the ground, not the AVR.
+  VICON-like position truth (`vicon`, a BodyLine) and, with a `PositionHold`, the horizontal
+  loop over the pad (aileron and elevator from the position error in the vehicle's heading
+  axes), and putting them on the trainer port (`pctx`, a ValueLine of (throttle us, aileron
+  offset us, elevator offset us), or None outside its window), as the PCTx cable does. Floats
+  are fine here: this is the ground, not the AVR.
 - `Transmitter`: samples the pilot's sticks (a function of time: the scenario's stick
-  program) at each frame instant, every 22.5 ms, mixes in the trainer throttle, and sends the
-  frame's channel widths (us, floats, in the receiver's channel order) over `rf`.
+  program) at each frame instant, every 22.5 ms, mixes in the trainer's throttle and adds its
+  aileron and elevator offsets to the sticks, and sends the frame's channel widths (us,
+  floats, in the receiver's channel order) over `rf`.
 - `TrainerTransmitter`: a transmitter whose every channel comes from its trainer port (a PCTx
   on it, driven by a PC: `trainer` carries each report's channel widths); it sends the last
   widths it got every frame, the sticks' rest positions before the first.
@@ -27,7 +30,8 @@ from hil_bridge.loop import Part
 from hil_bridge.wires import BodyLine, EdgeLine, ValueLine, Wire
 from protocols import ppm
 
-__all__ = ["HeightHold", "GroundStation", "Transmitter", "TrainerTransmitter", "Rx31dReceiver",
+__all__ = ["HeightHold", "PositionHold", "GroundStation", "Transmitter", "TrainerTransmitter",
+           "Rx31dReceiver",
            "vertical_speed_ned"]
 
 NS_PER_S: Final = 1_000_000_000
@@ -36,9 +40,24 @@ THROTTLE_MAX_US: Final = 2000.0
 
 
 @dataclass(frozen=True)
+class PositionHold:
+    """The ground station's loop over the pad (x = y = 0, NED) on aileron and elevator: PID on
+    the position error in the vehicle's heading axes (us of stick per m, per m s, per m/s),
+    each offset clamped to +-limit_us and sent in whole us. A built vehicle's VN-100 is not
+    square to its frame, so the firmware's level is a tilt and the vehicle would drift off;
+    the pilot (or the chapter's VICON autopilot) holds it over the pad."""
+
+    kp_us_per_m: float
+    ki_us_per_m_s: float
+    kd_us_per_m_s: float
+    limit_us: float
+
+
+@dataclass(frozen=True)
 class HeightHold:
     """The ground station's height loop: its window (s), target altitude profile (m, a
-    function of time in s), update rate, PID gains and throttle feed-forward (us)."""
+    function of time in s), update rate, PID gains and throttle feed-forward (us), and the
+    horizontal loop (`position`, None: the sticks alone)."""
 
     start_s: float
     end_s: float
@@ -48,6 +67,7 @@ class HeightHold:
     ki_us_per_m_s: float
     kd_us_per_m_s: float
     hover_us: float
+    position: PositionHold | None = None
 
 
 def vertical_speed_ned(state: Any) -> float:
@@ -70,6 +90,19 @@ class GroundStation(Part):
         self._next_ns = 0
         self._value_us = 1000.0
         self._last_t: float | None = None
+        # the horizontal loop: its gains as plain floats (compiled, each read of the frozen
+        # dataclass is a generic lookup), the integrals of the forward and right errors (m s)
+        # and its offsets (us)
+        pos = hold.position
+        self._holds_position = pos is not None
+        self._pos_kp = pos.kp_us_per_m if pos is not None else 0.0
+        self._pos_ki = pos.ki_us_per_m_s if pos is not None else 0.0
+        self._pos_kd = pos.kd_us_per_m_s if pos is not None else 0.0
+        self._pos_limit = pos.limit_us if pos is not None else 0.0
+        self._i_fwd = 0.0
+        self._i_right = 0.0
+        self._aileron_us = 0.0
+        self._elevator_us = 0.0
 
     def ports(self) -> dict[str, Wire]:
         return {"vicon": self.vicon, "pctx": self.pctx}
@@ -78,10 +111,44 @@ class GroundStation(Part):
         # it reads the cameras only at its update instants inside its window
         if self._needs_truth(t_ns):
             state = self.vicon.sample()
+            dt = 0.0 if self._last_t is None else t_ns * 1e-9 - self._last_t
             value = self.throttle_us(t_ns, -state.position_m[2], -vertical_speed_ned(state))
+            if self._holds_position:
+                self._hold_position(state, dt)
         else:  # it returns its held value (or None) without reading them
             value = self.throttle_us(t_ns, 0.0, 0.0)
-        self.pctx.send(t_ns, value)
+        if value is None:
+            self.pctx.send(t_ns, None)
+            self._i_fwd = self._i_right = self._aileron_us = self._elevator_us = 0.0
+        else:
+            self.pctx.send(t_ns, (value, self._aileron_us, self._elevator_us))
+
+    def _hold_position(self, state: Any, dt: float) -> None:
+        """The aileron and elevator offsets (us) that bring the vehicle back over the pad."""
+        position: tuple[float, float, float] = state.position_m
+        euler: tuple[float, float, float] = state.euler_rad
+        velocity: tuple[float, float, float] = state.velocity_body_m_s
+        x, y, _z = position
+        psi = euler[2]
+        c, s = math.cos(psi), math.sin(psi)
+        e_fwd = -(c * x + s * y)  # the pad, ahead (+) of the vehicle, m
+        e_right = -(-s * x + c * y)
+        u, v, _w = velocity
+        lim = self._pos_limit
+        kp, ki, kd = self._pos_kp, self._pos_ki, self._pos_kd
+        pd_fwd = kp * e_fwd - kd * u
+        pd_right = kp * e_right - kd * v
+        # the integrals run only while the loop is not at its limit (no wind-up on the way
+        # back from far off)
+        if -lim < pd_fwd + ki * self._i_fwd < lim:
+            self._i_fwd = min(max(self._i_fwd + e_fwd * dt, -2.0), 2.0)
+        if -lim < pd_right + ki * self._i_right < lim:
+            self._i_right = min(max(self._i_right + e_right * dt, -2.0), 2.0)
+        fwd = pd_fwd + ki * self._i_fwd
+        right = pd_right + ki * self._i_right
+        # nose down (elevator below centre) to go forward, right roll (aileron above) to go right
+        self._elevator_us = float(round(min(max(-fwd, -lim), lim)))
+        self._aileron_us = float(round(min(max(right, -lim), lim)))
 
     def _needs_truth(self, t_ns: int) -> bool:
         t_s = t_ns * 1e-9
@@ -131,6 +198,8 @@ class Transmitter(Part):
         self.throttle_rest_us = throttle_rest_us
         self._next_frame_ns = frame_ns
         self._trainer_us: float | None = None
+        self._trainer_aileron_us = 0.0
+        self._trainer_elevator_us = 0.0
         self.frames_sent = 0
 
     def ports(self) -> dict[str, Wire]:
@@ -142,7 +211,11 @@ class Transmitter(Part):
     def advance(self, t_ns: int, t_end_ns: int) -> None:
         if self.trainer is not None:
             for _t, value in self.trainer.take():
-                self._trainer_us = value
+                if value is None:
+                    self._trainer_us = None
+                    self._trainer_aileron_us = self._trainer_elevator_us = 0.0
+                else:
+                    self._trainer_us, self._trainer_aileron_us, self._trainer_elevator_us = value
         frames: list[tuple[int, Any]] = []
         while self._next_frame_ns < t_end_ns:
             t0 = self._next_frame_ns
@@ -160,6 +233,13 @@ class Transmitter(Part):
             if self.trainer_adds_stick:
                 thr += widths[0] - self.throttle_rest_us
             widths[0] = min(max(thr, THROTTLE_MIN_US), THROTTLE_MAX_US)
+            # the ground station's horizontal loop moves the sticks off where the pilot holds them
+            if self._trainer_aileron_us != 0.0:
+                widths[1] = min(max(widths[1] + self._trainer_aileron_us, THROTTLE_MIN_US),
+                                THROTTLE_MAX_US)
+            if self._trainer_elevator_us != 0.0:
+                widths[2] = min(max(widths[2] + self._trainer_elevator_us, THROTTLE_MIN_US),
+                                THROTTLE_MAX_US)
         return [widths[i] for i in self.order]
 
 

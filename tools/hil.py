@@ -35,6 +35,7 @@ from hil_bridge.hil import NO_RECORDS_S, HilSide, wire_pc_side
 from hil_bridge.loop import CoSimulation
 from hil_bridge.ports import Port, PortError, PtyPair, ReconnectingPort, SerialPort
 from hil_bridge.realtime import WallClock
+from plant.imperfections import vn100_errors
 from plant.sensors import Vn100Model
 from plant.simulator import TRUTH_COLUMNS, Plant
 from protocols import pctx
@@ -52,8 +53,10 @@ from tools.flight import (
     prepare_card,
     sensor_config,
     stick_program,
+    vehicle_build,
 )
 from tools.scenario import REST_US, Scenario
+from tools.traces import TraceFile, TraceInfo
 
 __all__ = ["run_hil", "run_board", "replay", "HilRun", "BoardRun", "ReplayResult",
            "open_uart", "open_pctx", "check_sticks_reach_board", "PC_STEP_NS",
@@ -117,6 +120,7 @@ class HilRun:
     duration_ns: int
     interrupted: bool
     notes: list[str] = field(default_factory=list)
+    trace: TraceInfo | None = None
 
     def report(self) -> dict[str, Any]:
         r = self.side.report()
@@ -130,17 +134,21 @@ def run_hil(scenario: Scenario, uart: Any, *, seed: int | None = None,
             clock: WallClock | None = None, capture_path: str | Path | None = None,
             card: SdCard | None = None, vehicle_path: str | None = None,
             lead_ns: int = 1_000_000,
-            status: Callable[[HilSide, float], None] | None = None) -> HilRun:
+            status: Callable[[HilSide, float], None] | None = None,
+            trace: TraceFile | None = None) -> HilRun:
     """The PC side against a board on `uart` (hil_bridge/hil.py), for the scenario's duration
-    (or `duration_s`) of wall time."""
+    (or `duration_s`) of wall time; `trace`: its wires (no flight CPU markers: the CPU is the
+    board)."""
     clock = clock or WallClock()
     seed = scenario.seed if seed is None else seed
     s = firmware_settings(scenario)
     check_sticks_reach_board(scenario, pctx_port is not None or pctx_hid is not None)
     params = plant_pkg.load_vehicle(vehicle_path)
     rng = np.random.default_rng(seed)
-    plant = Plant(params, dt_s=PC_STEP_NS * 1e-9, soc0=scenario.battery_soc)
-    sensor = Vn100Model(sensor_config(scenario, s), rng)
+    # the vehicle the board flies is a build, as in an emulated flight of the same seed
+    build = vehicle_build(scenario, params, seed)
+    plant = Plant(params, dt_s=PC_STEP_NS * 1e-9, soc0=scenario.battery_soc, build=build)
+    sensor = Vn100Model(sensor_config(scenario, s), rng, vn100_errors(build, params))
     card = prepare_card(card if card is not None else SdCard(), s.baud)
     setting = usart_setting_for(s.f_cpu_hz, s.baud)
     openlog = OpenLogDevice(card, SenderBaud.of_avr(s.f_cpu_hz, setting.ubrr, setting.u2x),
@@ -151,7 +159,8 @@ def run_hil(scenario: Scenario, uart: Any, *, seed: int | None = None,
         capture = CaptureWriter(capture_path, _capture_header(
             "pc", scenario, seed, PC_STEP_NS, {"board_baud": s.baud, "vn100_baud": 115200}))
     side = wire_pc_side(
-        plant=plant, sensor=sensor, settings=s, escs=[Attiny13aEsc() for _ in range(4)],
+        plant=plant, sensor=sensor, settings=s,
+        escs=[Attiny13aEsc(f_cpu_hz=build.esc_f_cpu_hz(i)) for i in range(4)],
         openlog=openlog, uart=uart, clock=clock, step_ns=PC_STEP_NS,
         truth_every_ns=NS_PER_S // TRUTH_RATE_HZ, sticks=stick_program(scenario),
         channel_order=channel_order(s), pctx_port=pctx_port, pctx_hid=pctx_hid,
@@ -165,6 +174,8 @@ def run_hil(scenario: Scenario, uart: Any, *, seed: int | None = None,
         side.transmitter.rf.taps.append(sticks)
     duration_ns = int(round((duration_s or scenario.duration_s) * NS_PER_S))
     sim = CoSimulation(side.components, PC_STEP_NS)
+    if trace is not None:
+        trace.attach(side.wires)
     notes: list[str] = []
     said: dict[str, bool] = {}
 
@@ -190,7 +201,8 @@ def run_hil(scenario: Scenario, uart: Any, *, seed: int | None = None,
         notes.append(f"the longest wait between two VN-100 packets sent was {gap_ms:.0f} ms, "
                      f"over the firmware's IMU timeout ({side.imu_timeout_ms} ms): the board "
                      "saw its IMU lost (this machine was too busy to keep time?)")
-    return HilRun(side, card, sticks, duration_ns, sim.interrupted, notes)
+    info = None if trace is None else trace.finish(sim.t_ns, f"kaylion hil {scenario.name}")
+    return HilRun(side, card, sticks, duration_ns, sim.interrupted, notes, info)
 
 
 def check_sticks_reach_board(scenario: Scenario, has_pctx: bool) -> None:
@@ -254,6 +266,7 @@ class BoardRun:
     card: SdCard
     interrupted: bool
     duration_ns: int
+    trace: TraceInfo | None = None
 
 
 def _board_parts(scenario: Scenario, seed: int, card: SdCard | None, radio: bool,
@@ -286,9 +299,10 @@ def run_board(scenario: Scenario, uart: Any, *, radio: Any = None, seed: int | N
               duration_s: float | None = None, clock: WallClock | None = None,
               capture_path: str | Path | None = None, card: SdCard | None = None,
               status: Callable[[BoardSide, float], None] | None = None,
-              simavr: bool = False) -> BoardRun:
+              trace: TraceFile | None = None, simavr: bool = False) -> BoardRun:
     """The firmware model (or, `simavr`, the flight binary on simavr) as a board on `uart`
-    (hil_bridge/board.py), in real time."""
+    (hil_bridge/board.py), in real time; `trace`: its wires and (the model's) the firmware's
+    markers."""
     clock = clock or WallClock()
     seed = scenario.seed if seed is None else seed
     fw, ol, card, sticks = _board_parts(scenario, seed, card, radio is not None, simavr)
@@ -300,6 +314,8 @@ def run_board(scenario: Scenario, uart: Any, *, radio: Any = None, seed: int | N
                       capture=capture, **sticks)
     duration_ns = int(round((duration_s or scenario.duration_s) * NS_PER_S))
     sim = CoSimulation(side.components, BOARD_STEP_NS)
+    if trace is not None:
+        trace.attach(side.wires, None if simavr else fw, "avr")
 
     def progress(_frac: float) -> None:
         if status is not None:
@@ -312,7 +328,8 @@ def run_board(scenario: Scenario, uart: Any, *, radio: Any = None, seed: int | N
             capture.close()
         if simavr:
             fw.finish()
-    return BoardRun(side, card, sim.interrupted, duration_ns)
+    info = None if trace is None else trace.finish(sim.t_ns, f"kaylion board {scenario.name}")
+    return BoardRun(side, card, sim.interrupted, duration_ns, info)
 
 
 @dataclass
@@ -325,15 +342,18 @@ class ReplayResult:
     same: bool
     differences: list[str]
     records: int
+    trace: TraceInfo | None = None
 
 
-def replay(capture: Capture, scenario: Scenario, *, seed: int | None = None) -> ReplayResult:
+def replay(capture: Capture, scenario: Scenario, *, seed: int | None = None,
+           trace: TraceFile | None = None) -> ReplayResult:
     """Feed a capture's RX stream (and radio) into the firmware model in emulated time.
 
     A board capture (`side` "board"): its recorded inputs at their recorded times; the TX line
     then carries, byte for byte, what the board sent. A PC capture (a real board's run): the
     VN-100 bytes the PC sent (its "tx") go into the model; the model's log is compared record
-    by record with what the board sent back (its "rx")."""
+    by record with what the board sent back (its "rx"). `trace`: the replay's wires and the
+    firmware's markers."""
     side_name = capture.header.get("side")
     seed = capture.header.get("seed", scenario.seed) if seed is None else seed
     if side_name == "board":
@@ -350,12 +370,15 @@ def replay(capture: Capture, scenario: Scenario, *, seed: int | None = None) -> 
         raise UsageError(f"capture side {side_name!r}: expected 'board' or 'pc'")
     fw, ol, card, sticks = _board_parts(scenario, int(seed), None, radio)
     side = wire_board(firmware=fw, openlog=ol, clock=WallClock(), replay=feed, **sticks)
+    if trace is not None:
+        trace.attach(side.wires, fw, "avr")
     step = int(capture.header.get("step_ns", BOARD_STEP_NS))
     if side_name == "pc":
         step = BOARD_STEP_NS
     end = capture.end_ns + step
     duration = -(-end // step) * step
     times, data = replay_board(side, duration, step)
+    info = None if trace is None else trace.finish(duration, "kaylion replay")
     _t, recorded = capture.stream(recorded_dir)
     if side_name == "board":
         n = min(len(data), len(recorded))
@@ -366,7 +389,7 @@ def replay(capture: Capture, scenario: Scenario, *, seed: int | None = None) -> 
         diffs = _record_differences(data, recorded)
         same = not diffs
         records = _count_records(recorded)
-    return ReplayResult(side, card, times, data, recorded, same, diffs, records)
+    return ReplayResult(side, card, times, data, recorded, same, diffs, records, info)
 
 
 def _first_difference(a: bytes, b: bytes) -> str:
