@@ -441,7 +441,7 @@ def truth_difference(a: dict[str, Any], b: dict[str, Any]) -> dict[str, float]:
 def flight_figures(tr: dict[str, Any]) -> dict[str, float]:
     """A flight's figures the chapter's results rest on: peak and final height (m), the mean
     roll in the roll step's last second and pitch in the pitch step's (deg, attitude_steps:
-    9-11 s and 13-15 s), the largest tilt in the air (deg)."""
+    9-11 s and 13-15 s), the largest tilt in the air and in the last 2 s (deg)."""
     import numpy as np
 
     t, alt = tr["t"], -tr["z"]
@@ -454,6 +454,8 @@ def flight_figures(tr: dict[str, Any]) -> dict[str, float]:
         out["pitch_step_deg"] = float(np.degrees(tr["theta"][pitch]).mean())
     airborne = alt > 0.05
     out["max_tilt_deg"] = float(tilt[airborne].max()) if airborne.any() else 0.0
+    last = t > t[-1] - 2.0
+    out["final_tilt_deg"] = float(tilt[last].max())
     return out
 
 
