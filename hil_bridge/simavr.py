@@ -26,8 +26,10 @@ setup()'s GTCCR write), which is the model's time zero; crt0 and setup() run bef
 from __future__ import annotations
 
 import bisect
+import signal
 import struct
 import subprocess
+import threading
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -121,9 +123,11 @@ class SimavrFlightCpu:
         self.period_cycles = settings.loop_period_cycles
         self.symbols = elf_symbols(elf)
         try:
+            # a session of its own: a terminal's Ctrl-C reaches this process, which ends the
+            # run and then the runner, not the runner mid-window
             self._proc = subprocess.Popen([str(runner), str(elf), str(settings.f_cpu_hz)],
                                           stdin=subprocess.PIPE, stdout=subprocess.PIPE,
-                                          stderr=subprocess.PIPE)
+                                          stderr=subprocess.PIPE, start_new_session=True)
         except OSError as err:
             raise SimavrError(f"cannot start the simavr runner {runner}: {err}") from err
         self._in = self._proc.stdin
@@ -290,6 +294,40 @@ class SimavrFlightCpu:
         num, den = self._num, self._den
         end = cycle_at(t_ns, num, den)
         started = time.perf_counter()
+        # Ctrl-C waits for the round trip to end: a reply left half read would put the pipe
+        # out of step. Python runs a signal's handler between bytecodes with whichever handler
+        # is set then, so one that only notes it, set for the window, defers it to the end.
+        held: list[int] = []
+        before = (signal.getsignal(signal.SIGINT)
+                  if threading.current_thread() is threading.main_thread() else None)
+        if before is not None:
+            signal.signal(signal.SIGINT, lambda signum, _f: held.append(signum))
+        try:
+            self._window(end)
+        finally:
+            if before is not None:
+                signal.signal(signal.SIGINT, before)
+        self.wall_s += time.perf_counter() - started
+        if held:
+            raise KeyboardInterrupt
+        # the TX bytes whose stop bits end by t_ns (firmware_model/usart.py take_tx)
+        k = len(self._tx_t)
+        while k and self._tx_t[k - 1] > t_ns:
+            k -= 1
+        tx_times, tx_data = self._tx_t[:k], bytes(self._tx_b[:k])
+        del self._tx_t[:k]
+        del self._tx_b[:k]
+        self.tx_bytes += k
+        start = self._pin_cycle
+        if end < start:
+            end = start
+        levels, pin_times = self.pwm.edge_times_all(start, end)
+        self._pin_cycle = end
+        return FirmwareOutputs(tx_times, tx_data, levels, pin_times)
+
+    def _window(self, end: int) -> None:
+        """One round trip: run the chip to cycle `end`; take what it did."""
+        num, den = self._num, self._den
         self._send(b"U" + _U64.pack(end))
         self._expect(b"U")
         self.now = _U64.unpack(self._read(8))[0]
@@ -309,21 +347,6 @@ class SimavrFlightCpu:
             if stop - start > self.period_cycles:
                 self.overruns += 1
         self.counters = RunnerCounters(*_COUNTERS.unpack(self._read(_COUNTERS.size)))
-        self.wall_s += time.perf_counter() - started
-        # the TX bytes whose stop bits end by t_ns (firmware_model/usart.py take_tx)
-        k = len(self._tx_t)
-        while k and self._tx_t[k - 1] > t_ns:
-            k -= 1
-        tx_times, tx_data = self._tx_t[:k], bytes(self._tx_b[:k])
-        del self._tx_t[:k]
-        del self._tx_b[:k]
-        self.tx_bytes += k
-        start = self._pin_cycle
-        if end < start:
-            end = start
-        levels, pin_times = pwm.edge_times_all(start, end)
-        self._pin_cycle = end
-        return FirmwareOutputs(tx_times, tx_data, levels, pin_times)
 
     # ------------------------------------------------------------------------------ state
 

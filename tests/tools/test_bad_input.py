@@ -307,3 +307,13 @@ def test_log_bad_folder_or_option(tmp_path, capsys, argv, fragments):
     _card(tmp_path / "card")
     fill = [a.replace("{tmp}", str(tmp_path)) for a in argv]
     one_line_error(capsys, fill, *(f.replace("{tmp}", str(tmp_path)) for f in fragments))
+
+
+@pytest.mark.parametrize("argv", [["firmware", "build"],
+                                  ["fly", "hover", "--board", "simavr", "--duration", SHORT]])
+def test_the_firmware_without_avr_gcc_is_one_line(argv, capsys, monkeypatch, tmp_path):
+    # no avr-gcc on the PATH (nor the host compiler the simavr runner needs)
+    monkeypatch.setenv("PATH", str(tmp_path))
+    monkeypatch.setenv("KAYLION_AVR_BUILD", str(tmp_path / "build"))
+    argv = [*argv, "--out", tmp_path / "out"] if argv[0] == "fly" else argv
+    one_line_error(capsys, argv, "avr-gcc")
