@@ -23,6 +23,7 @@ SUBCOMMAND_MODULES = (
     "tools.identify_cmd",
     "tools.compare_cmd",
     "tools.sweep_cmd",
+    "tools.firmware_cmd",
 )
 
 EXIT_USER_ERROR = 2
@@ -35,6 +36,7 @@ def user_errors() -> tuple[type[BaseException], ...]:
     from hil_bridge import BridgeError
     from plant import PlantError
     from protocols import ProtocolError
+    from tools.avr.firmware import FirmwareBuildError
     from tools.card import LogToolError
     from tools.errors import InputFileError, UsageError
     from tools.identify import IdentifyError
@@ -42,7 +44,8 @@ def user_errors() -> tuple[type[BaseException], ...]:
     from tools.sweep_spec import SweepError
 
     return (PlantError, ProtocolError, FirmwareModelError, BridgeError, ScenarioError,
-            LogToolError, UsageError, InputFileError, IdentifyError, SweepError, OSError)
+            LogToolError, UsageError, InputFileError, FirmwareBuildError, IdentifyError,
+            SweepError, OSError)
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -89,7 +89,8 @@ def fly(scenario: str | Scenario | None = None, *, seed: int | None = None,
         trace: str | Path | None = None, trace_window: str | None = None,
         vehicle: str | None = None, ideal: bool = False,
         plant_rate_hz: int = DEFAULT_PLANT_RATE_HZ,
-        progress: Callable[[float], None] | None = None, firmware: str | Path | None = None,
+        progress: Callable[[float], None] | None = None, board: str = "model",
+        firmware: str | Path | None = None,
         sticks: Callable[[int], list[float]] | None = None) -> Flown:
     """Fly `scenario` (a built-in name, a .toml path or a Scenario; default hover).
 
@@ -97,9 +98,11 @@ def fly(scenario: str | Scenario | None = None, *, seed: int | None = None,
     does (continuing a card already there). trace, trace_window: a VCD wire trace and its
     window, "START:END" in s (tools/traces.py). vehicle: a vehicle TOML. ideal: the chapter's
     symmetric vehicle, not the one built from the seed. plant_rate_hz: the
-    plant's integration rate (it must divide 1e9). firmware: a firmware settings file in place
-    of the packaged one. sticks: a stick program in place of the scenario's (t_ns -> the
-    widths in tools/scenario.py CHANNELS order; tools/replay_inputs.py)."""
+    plant's integration rate (it must divide 1e9). board: what runs the flight firmware,
+    "model" or "simavr" (its avr-gcc binary on simavr; a trace then has the wires, not the
+    model's task markers). firmware: a firmware settings file in place of the packaged one.
+    sticks: a stick program in place of the scenario's (t_ns -> the widths in
+    tools/scenario.py CHANNELS order; tools/replay_inputs.py)."""
     sc = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
     folder = Path(out) if out is not None else None
     request = plan_trace(trace, trace_window, duration_s or sc.duration_s)
@@ -111,9 +114,11 @@ def fly(scenario: str | Scenario | None = None, *, seed: int | None = None,
     tracer = request.open() if request is not None else None
     flight = Flight(sc, seed=seed, duration_s=duration_s, card=card, openlog_eeprom=eeprom,
                     plant_dt_ns=NS_PER_S // plant_rate_hz, vehicle_path=vehicle, ideal=ideal,
-                    firmware_path=None if firmware is None else str(firmware), sticks=sticks)
+                    board=board, firmware_path=None if firmware is None else str(firmware),
+                    sticks=sticks)
     if tracer is not None:
-        tracer.attach(flight.vehicle.wires, flight.firmware, flight.vehicle.avr.name)
+        tracer.attach(flight.vehicle.wires, flight.firmware if board == "model" else None,
+                      flight.vehicle.avr.name)
     started = time.perf_counter()
     result = flight.run(progress=progress)
     wall = time.perf_counter() - started

@@ -30,7 +30,7 @@ import time
 from pathlib import Path
 
 from tools.errors import InputFileError, UsageError
-from tools.flight import DEFAULT_PLANT_RATE_HZ
+from tools.flight import BOARDS, DEFAULT_PLANT_RATE_HZ
 from tools.flown import fly
 from tools.scenario import SEED_MAX, builtin_scenarios, load_scenario
 from tools.traces import add_trace_arguments
@@ -71,6 +71,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--replay-inputs", default=None, metavar="REC",
                    help="fly the sticks recorded in REC (a flight folder, its sticks.csv, or a "
                    "card) instead of the scenario's sticks and ground station")
+    p.add_argument("--board", choices=BOARDS, default="model",
+                   help="what runs the flight firmware: the model, or its C binary built with "
+                        "avr-gcc on simavr (default: model)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     add_trace_arguments(p)
     p.set_defaults(func=run)
@@ -100,8 +103,8 @@ def run(args: argparse.Namespace) -> int:
     progress = None if args.no_progress or not sys.stderr.isatty() else _Progress(sys.stderr)
     flown = fly(scenario, seed=args.seed, duration_s=args.duration, out=out, trace=args.trace,
                 trace_window=args.trace_window, vehicle=args.vehicle, ideal=args.ideal,
-                plant_rate_hz=args.plant_rate, progress=progress, firmware=args.firmware,
-                sticks=sticks)
+                plant_rate_hz=args.plant_rate, progress=progress, board=args.board,
+                firmware=args.firmware, sticks=sticks)
     for line in flown.summary():
         print(line)
     print(f"wrote {out / 'sd'}, {out / 'truth.csv'}, {out / 'sticks.csv'}, {out / 'budget.json'}")

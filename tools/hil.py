@@ -269,17 +269,22 @@ class BoardRun:
     trace: TraceInfo | None = None
 
 
-def _board_parts(scenario: Scenario, seed: int, card: SdCard | None,
-                 radio: bool) -> tuple[FlightFirmware, OpenLogDevice, SdCard, dict[str, Any]]:
+def _board_parts(scenario: Scenario, seed: int, card: SdCard | None, radio: bool,
+                 simavr: bool = False) -> tuple[Any, OpenLogDevice, SdCard, dict[str, Any]]:
     s = firmware_settings(scenario)
     if scenario.pilot is not None and not radio:
         raise UsageError(f"{scenario.source}: its throttle comes from the ground station's "
                          "height hold, which needs the plant's truth: run the board with a "
                          "radio (--radio) and the ground station on the PC (kaylion hil)")
     rng = np.random.default_rng(seed)
-    fw = FlightFirmware(s)
+    if simavr:  # the flight binary on simavr (tools/avr/board.py) in the model's place
+        from tools.avr.board import simavr_flight_cpu
+
+        fw: Any = simavr_flight_cpu(s)
+    else:
+        fw = FlightFirmware(s)
     card = prepare_card(card if card is not None else SdCard(), s.baud)
-    setting = fw.usart.setting
+    setting = usart_setting_for(s.f_cpu_hz, s.baud)
     ol = OpenLogDevice(card, SenderBaud.of_avr(s.f_cpu_hz, setting.ubrr, setting.u2x),
                        seed=int(rng.integers(2**31)))
     rest = [float(REST_US[ch]) for ch in ("throttle", "aileron", "elevator", "rudder",
@@ -294,12 +299,13 @@ def run_board(scenario: Scenario, uart: Any, *, radio: Any = None, seed: int | N
               duration_s: float | None = None, clock: WallClock | None = None,
               capture_path: str | Path | None = None, card: SdCard | None = None,
               status: Callable[[BoardSide, float], None] | None = None,
-              trace: TraceFile | None = None) -> BoardRun:
-    """The firmware model as a board on `uart` (hil_bridge/board.py), in real time; `trace`:
-    its wires and the firmware's markers."""
+              trace: TraceFile | None = None, simavr: bool = False) -> BoardRun:
+    """The firmware model (or, `simavr`, the flight binary on simavr) as a board on `uart`
+    (hil_bridge/board.py), in real time; `trace`: its wires and (the model's) the firmware's
+    markers."""
     clock = clock or WallClock()
     seed = scenario.seed if seed is None else seed
-    fw, ol, card, sticks = _board_parts(scenario, seed, card, radio is not None)
+    fw, ol, card, sticks = _board_parts(scenario, seed, card, radio is not None, simavr)
     capture = None
     if capture_path is not None:
         capture = CaptureWriter(capture_path, _capture_header(
@@ -309,7 +315,7 @@ def run_board(scenario: Scenario, uart: Any, *, radio: Any = None, seed: int | N
     duration_ns = int(round((duration_s or scenario.duration_s) * NS_PER_S))
     sim = CoSimulation(side.components, BOARD_STEP_NS)
     if trace is not None:
-        trace.attach(side.wires, fw, "avr")
+        trace.attach(side.wires, None if simavr else fw, "avr")
 
     def progress(_frac: float) -> None:
         if status is not None:
@@ -320,6 +326,8 @@ def run_board(scenario: Scenario, uart: Any, *, radio: Any = None, seed: int | N
     finally:
         if capture is not None:
             capture.close()
+        if simavr:
+            fw.finish()
     info = None if trace is None else trace.finish(sim.t_ns, f"kaylion board {scenario.name}")
     return BoardRun(side, card, sim.interrupted, duration_ns, info)
 

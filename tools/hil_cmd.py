@@ -1,14 +1,15 @@
 """`kaylion hil`, `kaylion board`, `kaylion replay`: hardware in the loop (tools/hil.py).
 
     kaylion hil --port URL [--pctx usb|PATH|URL|none] [SCENARIO] [--duration S] [--out DIR]
-    kaylion board (--pty | --port URL) [--radio URL] [SCENARIO] [--duration S] [--out DIR]
+    kaylion board (--pty | --port URL) [--radio URL] [--simavr] [SCENARIO] [--duration S] [--out DIR]
     kaylion replay CAPTURE --out DIR
     kaylion imu --port URL [--configure] [--record CAPTURE] [--duration S]
 
 `hil` is the PC side: the emulated vehicle (plant, VN-100, ESCs, motors, sticks) driving a
 flight board on the port in real time; it writes DIR as `kaylion fly` does, the card from the
-board's log stream, and link.json (the link report). `board` is the firmware model as that
-board, behind a port or a pseudo-terminal it makes (`--pty` prints the paths of the UART and
+board's log stream, and link.json (the link report). `board` is the firmware model (or with
+`--simavr` the flight binary run on simavr) as that board, behind a port or a pseudo-terminal
+it makes (`--pty` prints the paths of the UART and
 the radio first, one line each). `replay` feeds a capture's recorded input stream into the
 firmware model in emulated time and says where its log and the capture's differ. `--record
 CAPTURE` on `hil` and `board` writes every byte of each direction with its time
@@ -17,7 +18,7 @@ configured with `--configure` for the firmware's binary output and verified regi
 register (hil_bridge/imu.py), and prints its samples live.
 
 `hil`, `board` and `replay` take `--trace FILE.vcd [--trace-window START:END]` as `kaylion fly`
-does (tools/traces.py): their wires (and, on `board` and `replay`, the firmware's markers).
+does (tools/traces.py): their wires (and, on `board` and `replay`, the firmware model's markers).
 """
 
 from __future__ import annotations
@@ -159,13 +160,23 @@ def cmd_board(args: argparse.Namespace) -> int:
         radio = open_uart(args.radio, 115200, clock) if args.radio != "none" else None
     card = read_card(out / "sd") if out is not None else None
     run = run_board(scenario, uart, radio=radio, seed=args.seed, duration_s=duration,
-                    clock=clock, capture_path=args.record, card=card, trace=trace)
+                    clock=clock, capture_path=args.record, card=card, trace=trace,
+                    simavr=args.simavr)
     for p in pairs:
         p.close()
     fw = run.side.firmware
-    print(f"board: {len(fw.ticks)} ticks, imu good {fw.imu_rx.good} crc fail "
-          f"{fw.imu_rx.crc_failures}, ppm frames {fw.ppm.frames_ok}, log records "
-          f"{fw.logger.records}, ends {STATE_NAMES.get(fw.checks.state, fw.checks.state)}")
+    seconds = run.duration_ns / 1e9
+    if args.simavr:
+        st = fw.final
+        print(f"board (the flight binary on simavr): {len(fw.ticks)} ticks, imu good "
+              f"{st['imu_good']} crc fail {st['imu_crc_failures']}, log records "
+              f"{st['log_records']}, ends {STATE_NAMES.get(st['state'], st['state'])}; simavr "
+              f"{fw.now / fw.wall_s / 1e6:.1f} MHz, {seconds / fw.wall_s:.2f}x real time in its "
+              "windows")
+    else:
+        print(f"board: {len(fw.ticks)} ticks, imu good {fw.imu_rx.good} crc fail "
+              f"{fw.imu_rx.crc_failures}, ppm frames {fw.ppm.frames_ok}, log records "
+              f"{fw.logger.records}, ends {STATE_NAMES.get(fw.checks.state, fw.checks.state)}")
     if run.trace is not None:
         print(run.trace.line())
     if out is not None:
@@ -173,9 +184,10 @@ def cmd_board(args: argparse.Namespace) -> int:
         sd.mkdir(parents=True, exist_ok=True)
         for name, data in run.card.snapshot().items():
             (sd / name).write_bytes(data)
-        from tools.budget import budget_report
+        from tools.budget import binary_budget_report, budget_report
 
-        budget = budget_report(fw, run.duration_ns / 1e9)
+        budget = (binary_budget_report(fw, seconds) if args.simavr
+                  else budget_report(fw, seconds))
         (out / "budget.json").write_text(json.dumps(budget, indent=2, sort_keys=True) + "\n")
         print(f"wrote {sd}, {out / 'budget.json'}")
     return 130 if run.interrupted else 0
@@ -298,6 +310,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     b.add_argument("--seed", type=int, default=None)
     b.add_argument("--out", type=Path, default=None, help="write the board's card and budget")
     b.add_argument("--record", type=Path, default=None, metavar="CAPTURE")
+    b.add_argument("--simavr", action="store_true",
+                   help="the flight firmware's binary (avr-gcc, run on simavr) as the board, "
+                        "not the model")
     add_trace_arguments(b)
     b.set_defaults(func=cmd_board)
 
