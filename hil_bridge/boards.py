@@ -7,8 +7,10 @@ Each wraps a chip that takes its inputs as timestamped wire events and is run to
   (`firmware_model.flight_firmware.FlightFirmware`), or a simavr-run binary or a real board
   that offers the same calls. Ports `rxd` (ByteLine in), `icp1` (EdgeLine in), `txd` (ByteLine
   out) and `oc0a`, `oc0b`, `oc2a`, `oc2b` (EdgeLines out, motors 1..4).
-- `Esc`: an ATtiny13A ESC model (`firmware_model.esc_attiny13a`): its PWM command pin in
-  (`pwm`), the OCR0A changes that drive its MOSFET's gate out (`gate`, a ValueLine).
+- `Esc`: anything with an ESC's pins (`EscPins`): the ATtiny13A ESC model
+  (`firmware_model.esc_attiny13a`), or its binary on simavr (hil_bridge/simavr_esc.py): its
+  PWM command pin in (`pwm`), the OCR0A changes that drive its MOSFET's gate out (`gate`, a
+  ValueLine).
 - `OpenLog`: the OpenLog model (`firmware_model.openlog_firmware`) on the flight CPU's TX line
   (`rxi`), writing its SD card; powered on at start, off at finish.
 """
@@ -17,12 +19,11 @@ from __future__ import annotations
 
 from typing import Any, Protocol
 
-from firmware_model.esc_attiny13a import Attiny13aEsc
 from firmware_model.openlog_firmware import OpenLogDevice
 from hil_bridge.loop import Part
 from hil_bridge.wires import ByteLine, EdgeLine, ValueLine, Wire
 
-__all__ = ["FlightCpuPins", "FlightCpu", "Esc", "OpenLog", "PWM_PINS"]
+__all__ = ["FlightCpuPins", "EscPins", "FlightCpu", "Esc", "OpenLog", "PWM_PINS"]
 
 PWM_PINS = ("oc0a", "oc0b", "oc2a", "oc2b")  # motors 1..4 (firmware_model/timers.py)
 
@@ -38,6 +39,19 @@ class FlightCpuPins(Protocol):
     def icp1_edges(self, level0: int, times_ns: list[int]) -> None: ...
 
     def run_until(self, t_ns: int) -> Any: ...
+
+
+class EscPins(Protocol):
+    """An ESC's interface, as the ATtiny13A model offers it (firmware_model/esc_attiny13a.py):
+    the command pin's waveform in, the gate's duty changes out."""
+
+    duty_events: list[tuple[int, int]]
+
+    def feed_pin(self, level0: int, times: list[int], until_ns: int) -> None: ...
+
+    def advance(self, t_ns: int) -> None: ...
+
+    def take_duty_events(self) -> list[tuple[int, int]]: ...
 
 
 class FlightCpu(Part):
@@ -83,7 +97,7 @@ class FlightCpu(Part):
 class Esc(Part):
     """One ESC component (module docstring)."""
 
-    def __init__(self, name: str, esc: Attiny13aEsc, pwm: EdgeLine, gate: ValueLine) -> None:
+    def __init__(self, name: str, esc: EscPins, pwm: EdgeLine, gate: ValueLine) -> None:
         super().__init__(name)
         self.esc = esc
         self.pwm = pwm

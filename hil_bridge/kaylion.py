@@ -15,15 +15,14 @@ there only with a height hold.
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
-from firmware_model.esc_attiny13a import Attiny13aEsc
 from firmware_model.openlog_firmware import OpenLogDevice
 from firmware_model.uart_sampling import SenderBaud
 from hil_bridge.airframe import Airframe, Disturbance, MotorFailure
-from hil_bridge.boards import PWM_PINS, Esc, FlightCpu, FlightCpuPins, OpenLog
+from hil_bridge.boards import PWM_PINS, Esc, EscPins, FlightCpu, FlightCpuPins, OpenLog
 from hil_bridge.loop import Component
 from hil_bridge.radio import GroundStation, HeightHold, Rx31dReceiver, Transmitter
 from hil_bridge.vn100 import Vn100Sensor
@@ -62,7 +61,7 @@ class KayLion:
 
 
 def wire_kaylion(*, plant: Plant, sensor: Vn100Model, imu_format: str, cpu: FlightCpuPins,
-                 cpu_tx_baud: SenderBaud, escs: list[Attiny13aEsc], openlog: OpenLogDevice,
+                 cpu_tx_baud: SenderBaud, escs: Sequence[EscPins], openlog: OpenLogDevice,
                  sticks: Callable[[int], list[float]], channel_order: list[int],
                  ppm_format: ppm.PpmFormat, step_ns: int, truth_every_ns: int,
                  height_hold: HeightHold | None = None, trainer_adds_stick: bool = False,
@@ -74,7 +73,9 @@ def wire_kaylion(*, plant: Plant, sensor: Vn100Model, imu_format: str, cpu: Flig
     """The KayLion vehicle from its parts (module docstring). `imu_fault` and `radio_fault`
     attach to `vn100.tx->avr.rxd` and `transmitter.rf->rx31d.rf`. `esc_of_pin` is the ESC
     (1..4) each of the AVR's PWM pins (oc0a, oc0b, oc2a, oc2b) is wired to: (1, 2, 3, 4) as
-    built; another order is a harness wired wrong, the mixer's motor order permuted."""
+    built; another order is a harness wired wrong, the mixer's motor order permuted. `escs`
+    are the ESC models, or anything with their pins (hil_bridge/boards.py `EscPins`: the
+    binary on simavr, hil_bridge/simavr_esc.py)."""
     if sorted(esc_of_pin) != [1, 2, 3, 4]:
         raise ValueError(f"esc_of_pin: must order the ESCs 1..4, got {esc_of_pin!r}")
     mount = BodyLine("airframe.body->vn100.mount")

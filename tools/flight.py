@@ -18,7 +18,8 @@ the same card bytes and truth every time, and the ideal vehicle the flight it al
 
 The flight CPU is the firmware model (`board="model"`) or the flight firmware's binary built
 with avr-gcc and run on simavr in its place (`board="simavr"`, tools/avr/board.py): the same
-wires, the same calls.
+wires, the same calls; the four ESCs likewise (`escs="simavr"`: the ESC binary on simavr's
+attiny13, each on its built clock).
 
 `Flight(...).run()` returns a `FlightResult`: the card as a card reader sees it, the truth
 rows, the stick frames that reached the receiver, and the vehicle with every component and
@@ -211,9 +212,11 @@ class Flight:
                  vehicle_path: str | None = None, sd_timing: SdTiming | None = None,
                  clock: ComponentClock | None = None, batch_isrs: bool = True,
                  ideal: bool = False, esc_of_pin: tuple[int, ...] = (1, 2, 3, 4),
-                 board: str = "model") -> None:
+                 board: str = "model", escs: str = "model") -> None:
         if board not in BOARDS:
             raise ValueError(f"board must be one of {BOARDS}, got {board!r}")
+        if escs not in BOARDS:
+            raise ValueError(f"escs must be one of {BOARDS}, got {escs!r}")
         self.scenario = scenario
         self.seed = scenario.seed if seed is None else seed
         self.duration_ns = int(round((duration_s or scenario.duration_s) * NS_PER_S))
@@ -228,6 +231,13 @@ class Flight:
         self.sensor = Vn100Model(sensor_config(scenario, s), self.rng,
                                  vn100_errors(b, self.params))
         self.board = board
+        self.esc_kind = escs
+        if escs == "simavr":
+            from tools.avr.board import simavr_escs
+
+            esc_parts: list[Any] = simavr_escs([b.esc_f_cpu_hz(i) for i in range(4)])
+        else:
+            esc_parts = [Attiny13aEsc(f_cpu_hz=b.esc_f_cpu_hz(i)) for i in range(4)]
         if board == "simavr":
             from tools.avr.board import simavr_flight_cpu
 
@@ -258,7 +268,7 @@ class Flight:
         self.vehicle = wire_kaylion(
             plant=self.plant, sensor=self.sensor, imu_format=s.imu_format, cpu=self.firmware,
             cpu_tx_baud=tx_baud,
-            escs=[Attiny13aEsc(f_cpu_hz=b.esc_f_cpu_hz(i)) for i in range(4)],
+            escs=esc_parts,
             openlog=self.openlog,
             sticks=stick_program(scenario), channel_order=channel_order(s),
             ppm_format=ppm.PpmFormat(channels=s.ppm_channels), step_ns=plant_dt_ns,
@@ -288,7 +298,8 @@ class Flight:
         self.simulation = CoSimulation([*self.vehicle.components, *self.extra], self.dt_ns)
 
     @property
-    def escs(self) -> list[Attiny13aEsc]:
+    def escs(self) -> list[Any]:
+        """The ESCs: the models (Attiny13aEsc) or, `escs="simavr"`, the binaries (SimavrEsc)."""
         return [esc.esc for esc in self.vehicle.escs]
 
     def run(self, progress: Callable[[float], None] | None = None) -> FlightResult:
@@ -298,6 +309,9 @@ class Flight:
         finally:
             if self.board == "simavr":
                 self.firmware.finish()
+            if self.esc_kind == "simavr":
+                for esc in self.escs:
+                    esc.finish()
         v = self.vehicle
         return FlightResult(
             scenario=self.scenario, seed=self.seed, card=self.card.snapshot(),

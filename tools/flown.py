@@ -86,7 +86,8 @@ def fly(scenario: str | Scenario | None = None, *, seed: int | None = None,
         trace: str | Path | None = None, trace_window: str | None = None,
         vehicle: str | None = None, ideal: bool = False,
         plant_rate_hz: int = DEFAULT_PLANT_RATE_HZ,
-        progress: Callable[[float], None] | None = None, board: str = "model") -> Flown:
+        progress: Callable[[float], None] | None = None, board: str = "model",
+        escs: str = "model") -> Flown:
     """Fly `scenario` (a built-in name, a .toml path or a Scenario; default hover).
 
     seed, duration_s: the scenario's unless given. out: a folder to write as `kaylion fly`
@@ -95,7 +96,8 @@ def fly(scenario: str | Scenario | None = None, *, seed: int | None = None,
     symmetric vehicle, not the one built from the seed. plant_rate_hz: the
     plant's integration rate (it must divide 1e9). board: what runs the flight firmware,
     "model" or "simavr" (its avr-gcc binary on simavr; a trace then has the wires, not the
-    model's task markers)."""
+    model's task markers). escs: what runs the ESCs, "model" or "simavr" (the ESC binary on
+    simavr, one runner each)."""
     sc = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
     folder = Path(out) if out is not None else None
     request = plan_trace(trace, trace_window, duration_s or sc.duration_s)
@@ -107,7 +109,7 @@ def fly(scenario: str | Scenario | None = None, *, seed: int | None = None,
     tracer = request.open() if request is not None else None
     flight = Flight(sc, seed=seed, duration_s=duration_s, card=card, openlog_eeprom=eeprom,
                     plant_dt_ns=NS_PER_S // plant_rate_hz, vehicle_path=vehicle, ideal=ideal,
-                    board=board)
+                    board=board, escs=escs)
     if tracer is not None:
         tracer.attach(flight.vehicle.wires, flight.firmware if board == "model" else None,
                       flight.vehicle.avr.name)

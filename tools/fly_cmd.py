@@ -61,6 +61,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--board", choices=BOARDS, default="model",
                    help="what runs the flight firmware: the model, or its C binary built with "
                         "avr-gcc on simavr (default: model)")
+    p.add_argument("--escs", choices=BOARDS, default="model",
+                   help="what runs the four ESCs: the model, or the ATtiny13A firmware's C "
+                        "binary on simavr (default: model)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     add_trace_arguments(p)
     p.set_defaults(func=run)
@@ -83,7 +86,8 @@ def run(args: argparse.Namespace) -> int:
     progress = None if args.no_progress or not sys.stderr.isatty() else _Progress(sys.stderr)
     flown = fly(scenario, seed=args.seed, duration_s=args.duration, out=out, trace=args.trace,
                 trace_window=args.trace_window, vehicle=args.vehicle, ideal=args.ideal,
-                plant_rate_hz=args.plant_rate, progress=progress, board=args.board)
+                plant_rate_hz=args.plant_rate, progress=progress, board=args.board,
+                escs=args.escs)
     for line in flown.summary():
         print(line)
     print(f"wrote {out / 'sd'}, {out / 'truth.csv'}, {out / 'sticks.csv'}, {out / 'budget.json'}")

@@ -174,6 +174,7 @@ def summary_lines(result: FlightResult, budget: dict[str, Any], wall_s: float) -
         f"max tilt in the air {tilt:.2f} deg, battery {truth[-1][idx['vbat']]:.2f} V "
         f"soc {100 * truth[-1][idx['soc']]:.0f} %",
         fw_line,
+        *_esc_lines(result, sim_s),
         f"log: {log_sent} records sent, {log_dropped} dropped in the TX ring; "
         f"OpenLog wrote {ol['recorded']} of {ol['received']} bytes to {ol['log_file']} "
         f"(ring-full {ol['dropped_ring_full']}, wrong baud {ol['dropped_wrong_baud']}, "
@@ -192,6 +193,21 @@ def summary_lines(result: FlightResult, budget: dict[str, Any], wall_s: float) -
     lines += [f"  - {p}" for p in budget["problems"]]
     lines += [f"warning: {w}" for w in budget.get("warnings", [])]
     return lines
+
+
+def _esc_lines(result: FlightResult, sim_s: float) -> list[str]:
+    """A line for ESCs run as the binary on simavr (hil_bridge/simavr_esc.py), none else."""
+    escs = [part.esc for part in result.vehicle.escs]
+    if not escs or not hasattr(escs[0], "instructions"):
+        return []
+    cycles = sum(e.now for e in escs)
+    wall = sum(e.wall_s for e in escs)
+    isr = max(e.isr_cycles / e.now for e in escs if e.now) if cycles else 0.0
+    duty = "/".join(str(e.ocr0a) for e in escs)
+    return [f"ESCs (the binary on simavr): {len(escs)} runners, duty {duty} at the end, ISR load up to {100 * isr:.1f} %; simavr "
+            f"{cycles / wall / 1e6 if wall else 0.0:.1f} MHz, "
+            f"{len(escs) * sim_s / wall if wall else 0.0:.2f}x real time per ESC runner, "
+            f"{sim_s / wall if wall else 0.0:.2f}x for the four"]
 
 
 def _crash_line(flight: dict[str, Any]) -> str:

@@ -310,7 +310,8 @@ def test_log_bad_folder_or_option(tmp_path, capsys, argv, fragments):
 
 
 @pytest.mark.parametrize("argv", [["firmware", "build"],
-                                  ["fly", "hover", "--board", "simavr", "--duration", SHORT]])
+                                  ["fly", "hover", "--board", "simavr", "--duration", SHORT],
+                                  ["fly", "hover", "--escs", "simavr", "--duration", SHORT]])
 def test_the_firmware_without_avr_gcc_is_one_line(argv, capsys, monkeypatch, tmp_path):
     # no avr-gcc on the PATH (nor the host compiler the simavr runner needs)
     monkeypatch.setenv("PATH", str(tmp_path))

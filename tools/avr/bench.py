@@ -32,6 +32,7 @@ RUNNER_SOURCE = BENCH_DIR / "simavr_runner.c"
 PROFILE_SOURCE = BENCH_DIR / "simavr_profile.c"
 RUNNER_SETUP = BENCH_DIR / "simavr_bench_setup.h"  # shared by both runners
 BOARD_SOURCE = BENCH_DIR / "simavr_board.c"  # the whole flight binary as a board (lockstep)
+ESC_SOURCE = BENCH_DIR / "simavr_esc.c"  # the ESC binary as an ESC (lockstep)
 SIMAVR_INCLUDE = Path("/usr/include/simavr")
 AVR_LIBC_IO_H = Path("/usr/lib/avr/include/avr/io.h")
 INSTALL_HINT = "apt-get install -y gcc-avr avr-libc binutils-avr simavr libsimavr-dev gcc"

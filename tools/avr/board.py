@@ -4,6 +4,10 @@
 fly: the flight firmware built for `settings` (tools/avr/firmware.py, cached) on the lockstep
 runner tools/avr/simavr_board.c (tools/avr/bench.py builds it against libsimavr), behind the
 flight CPU's pins (hil_bridge/simavr.py). Fails with one line naming what is missing.
+
+`simavr_escs(clocks)` is what `kaylion fly --escs simavr` flies: the ESC firmware
+(tools/avr_firmware/esc_attiny13a.c) on the lockstep runner tools/avr/simavr_esc.c, one
+runner per ESC, each on its own clock (hil_bridge/simavr_esc.py).
 """
 
 from __future__ import annotations
@@ -12,10 +16,12 @@ from pathlib import Path
 
 from firmware_model.settings import FirmwareSettings
 from hil_bridge.simavr import SimavrFlightCpu
-from tools.avr.bench import BOARD_SOURCE, AvrBenchError, build_runner, missing_tools
-from tools.avr.firmware import FirmwareBuildError, build_flight, default_build_dir
+from hil_bridge.simavr_esc import SimavrEsc
+from tools.avr.bench import BOARD_SOURCE, ESC_SOURCE, AvrBenchError, build_runner, missing_tools
+from tools.avr.firmware import FirmwareBuildError, build_esc, build_flight, default_build_dir
 
-__all__ = ["simavr_flight_cpu", "BoardBuildError", "bench_simavr", "format_bench_simavr"]
+__all__ = ["simavr_flight_cpu", "simavr_escs", "BoardBuildError", "bench_simavr",
+           "format_bench_simavr"]
 
 
 class BoardBuildError(FirmwareBuildError):
@@ -25,19 +31,44 @@ class BoardBuildError(FirmwareBuildError):
 def simavr_flight_cpu(settings: FirmwareSettings, build_dir: Path | None = None
                       ) -> SimavrFlightCpu:
     """The flight binary for `settings` on simavr, booted to its time zero."""
-    missing = missing_tools()
-    if missing:
-        raise BoardBuildError(f"--board simavr needs {', '.join(missing)} (apt-get install -y "
-                              "gcc-avr avr-libc binutils-avr simavr libsimavr-dev gcc)")
-    where = build_dir if build_dir is not None else default_build_dir()
+    where = _tools_or_fail("--board simavr", build_dir)
     image = build_flight(settings, where)
-    try:
-        runner = build_runner(where, BOARD_SOURCE)
-    except AvrBenchError as err:
-        raise BoardBuildError(" ".join(str(err).splitlines()[:2])) from err
+    runner = _runner(where, BOARD_SOURCE)
     cpu = SimavrFlightCpu(image.elf, runner, settings)
     cpu.image = image  # its flash and SRAM, for the flight's budget report
     return cpu
+
+
+def simavr_escs(f_cpu_hz: list[int], build_dir: Path | None = None) -> list[SimavrEsc]:
+    """One ESC binary on simavr per clock in `f_cpu_hz` (the built vehicle's ESCs), booted to
+    their time zero."""
+    where = _tools_or_fail("--escs simavr", build_dir)
+    image = build_esc(where)
+    runner = _runner(where, ESC_SOURCE)
+    escs: list[SimavrEsc] = []
+    try:
+        for f in f_cpu_hz:
+            escs.append(SimavrEsc(image.elf, runner, f))
+    except BaseException:
+        for esc in escs:
+            esc.close()
+        raise
+    return escs
+
+
+def _tools_or_fail(what: str, build_dir: Path | None) -> Path:
+    missing = missing_tools()
+    if missing:
+        raise BoardBuildError(f"{what} needs {', '.join(missing)} (apt-get install -y "
+                              "gcc-avr avr-libc binutils-avr simavr libsimavr-dev gcc)")
+    return build_dir if build_dir is not None else default_build_dir()
+
+
+def _runner(where: Path, source: Path) -> Path:
+    try:
+        return build_runner(where, source)
+    except AvrBenchError as err:
+        raise BoardBuildError(" ".join(str(err).splitlines()[:2])) from err
 
 
 def bench_simavr(scenario_name: str = "bench", seconds: float = 20.0,

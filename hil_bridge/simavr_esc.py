@@ -1,0 +1,152 @@
+"""The ESC firmware's real binary as an ESC: an avr-gcc ELF run on simavr's attiny13, in lockstep.
+
+`SimavrEsc` has the calls the loop makes of the ESC model (firmware_model/esc_attiny13a.py
+`Attiny13aEsc`, as hil_bridge/boards.py `Esc` uses it: `feed_pin`, `advance`, `duty_events`,
+`take_duty_events`, `ocr0a`), so `kaylion fly --escs simavr` flies four of them in the
+models' place. Behind each is the runner tools/avr/simavr_esc.c (a child process linked with
+libsimavr; its docstring has the protocol and why Timer0 and the pin change are its own).
+Each window is one round trip: the command pin's level changes go in as cycles of this ESC's
+own clock (its f_cpu, the built vehicle's RC oscillator; the model's clock rule,
+firmware_model/clock.py: an edge is seen at the first cycle at or after it), and out come the
+gate's duty changes (OCR0A in effect at a BOTTOM, 0 the moment OC0A is disconnected), as the
+model's `duty_events`: (ns, value).
+
+Times: the runner counts cycles from the TCCR0B write that starts Timer0, the model's time
+zero (its first BOTTOM); crt0 and the setup before it run at boot.
+"""
+
+from __future__ import annotations
+
+import struct
+import subprocess
+import time
+from pathlib import Path
+from typing import Final
+
+from firmware_model.clock import ChipClock, cycle_at, ns_at
+from hil_bridge.errors import BridgeError
+
+__all__ = ["SimavrEsc", "SimavrEscError"]
+
+_U64: Final = struct.Struct("<Q")
+_EDGE: Final = struct.Struct("<QB")
+
+
+class SimavrEscError(BridgeError):
+    """The ESC runner failed or was fed out of order."""
+
+
+class SimavrEsc:
+    """One ESC as the binary on simavr (module docstring). `runner` is the built
+    tools/avr/simavr_esc.c; `f_cpu_hz` this ESC's clock."""
+
+    def __init__(self, elf: Path, runner: Path, f_cpu_hz: int) -> None:
+        if f_cpu_hz <= 0:
+            raise SimavrEscError(f"f_cpu_hz must be > 0, got {f_cpu_hz}")
+        self.elf = elf
+        self.f_cpu_hz = f_cpu_hz
+        self.clock = ChipClock(f_cpu_hz)
+        self._num, self._den = self.clock.num, self.clock.den
+        try:
+            self._proc = subprocess.Popen([str(runner), str(elf), str(f_cpu_hz)],
+                                          stdin=subprocess.PIPE, stdout=subprocess.PIPE,
+                                          stderr=subprocess.PIPE, start_new_session=True)
+        except OSError as err:
+            raise SimavrEscError(f"cannot start the ESC runner {runner}: {err}") from err
+        self._in = self._proc.stdin
+        self._out = self._proc.stdout
+        self.ocr0a = 0
+        self.duty_events: list[tuple[int, int]] = []
+        self.now = 0  # the chip's cycle, from its time zero
+        self.isr_cycles = 0
+        self.instructions = 0
+        self.windows = 0
+        self.wall_s = 0.0  # wall time in the runner's windows
+        self._t_ns = 0
+        self._send(b"B")
+        self._expect(b"B")
+        self.origin_cycle = _U64.unpack(self._read(8))[0]
+
+    # ------------------------------------------------------------------------------ runner
+
+    def _send(self, data: bytes) -> None:
+        try:
+            self._in.write(data)
+        except (BrokenPipeError, OSError) as err:
+            raise SimavrEscError(self._died("write")) from err
+
+    def _read(self, n: int) -> bytes:
+        self._in.flush()
+        data = self._out.read(n)
+        if len(data) != n:
+            raise SimavrEscError(self._died("read"))
+        return data
+
+    def _died(self, what: str) -> str:
+        self._proc.kill()
+        err = self._proc.stderr.read().decode(errors="replace").strip()
+        return f"the simavr ESC runner stopped ({what}): {err or 'no message'}"
+
+    def _expect(self, tag: bytes) -> None:
+        got = self._read(1)
+        if got != tag:
+            raise SimavrEscError(f"the simavr ESC runner answered {got!r} for {tag!r}")
+
+    def close(self) -> None:
+        """Stop the runner."""
+        if self._proc.poll() is None:
+            try:
+                self._in.write(b"Q")
+                self._in.close()
+            except OSError:
+                pass
+            try:
+                self._proc.wait(timeout=5)
+            except subprocess.TimeoutExpired:
+                self._proc.kill()
+                self._proc.wait()
+        for stream in (self._out, self._proc.stderr):
+            if stream is not None:
+                stream.close()
+
+    finish = close
+
+    # ------------------------------------------------------------------------------ pins
+
+    def feed_pin(self, level0: int, times: list[int], until_ns: int) -> None:
+        """The command pin at `level0` from times[0], changing level at each later time (ns,
+        in order), then the clock on to `until_ns` (the model's `feed_pin`)."""
+        if level0 != 0 and level0 != 1:
+            raise SimavrEscError(f"edge level must be 0 or 1, got {level0!r}")
+        if times:
+            if times[0] < self._t_ns or times != sorted(times):
+                raise SimavrEscError(f"time went backwards in the edges from {times[0]} ns")
+            num, den = self._num, self._den
+            body = b"".join(_EDGE.pack(cycle_at(t, num, den), (level0 + i) & 1)
+                            for i, t in enumerate(times))
+            self._send(b"E" + struct.pack("<I", len(times)) + body)
+        self.advance(until_ns)
+
+    def advance(self, t_ns: int) -> None:
+        """Run every cycle that starts before `t_ns`; the gate's duty changes into
+        `duty_events`."""
+        if t_ns < self._t_ns:
+            raise SimavrEscError(f"time went backwards: {t_ns} ns < {self._t_ns} ns")
+        self._t_ns = t_ns
+        num, den = self._num, self._den
+        started = time.perf_counter()
+        self._send(b"U" + _U64.pack(cycle_at(t_ns, num, den)))
+        self._expect(b"U")
+        self.now = _U64.unpack(self._read(8))[0]
+        n, = struct.unpack("<I", self._read(4))
+        for cycle, value in _EDGE.iter_unpack(self._read(n * _EDGE.size)):
+            self.duty_events.append((ns_at(cycle, num, den), value))
+            self.ocr0a = value
+        self.isr_cycles, self.instructions = struct.unpack("<QQ", self._read(16))
+        self.windows += 1
+        self.wall_s += time.perf_counter() - started
+
+    def take_duty_events(self) -> list[tuple[int, int]]:
+        """Drain the (t_ns, duty) changes recorded so far."""
+        events, self.duty_events = self.duty_events, []
+        return events
