@@ -91,7 +91,7 @@ def fly(scenario: str | Scenario | None = None, *, seed: int | None = None,
         plant_rate_hz: int = DEFAULT_PLANT_RATE_HZ,
         progress: Callable[[float], None] | None = None, board: str = "model",
         firmware: str | Path | None = None,
-        sticks: Callable[[int], list[float]] | None = None) -> Flown:
+        sticks: Callable[[int], list[float]] | None = None, escs: str = "model") -> Flown:
     """Fly `scenario` (a built-in name, a .toml path or a Scenario; default hover).
 
     seed, duration_s: the scenario's unless given. out: a folder to write as `kaylion fly`
@@ -102,7 +102,8 @@ def fly(scenario: str | Scenario | None = None, *, seed: int | None = None,
     "model" or "simavr" (its avr-gcc binary on simavr; a trace then has the wires, not the
     model's task markers). firmware: a firmware settings file in place of the packaged one.
     sticks: a stick program in place of the scenario's (t_ns -> the widths in
-    tools/scenario.py CHANNELS order; tools/replay_inputs.py)."""
+    tools/scenario.py CHANNELS order; tools/replay_inputs.py).
+    escs: what runs the ESCs, "model" or "simavr" (the ESC binary on simavr, one runner each)."""
     sc = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
     folder = Path(out) if out is not None else None
     request = plan_trace(trace, trace_window, duration_s or sc.duration_s)
@@ -114,7 +115,8 @@ def fly(scenario: str | Scenario | None = None, *, seed: int | None = None,
     tracer = request.open() if request is not None else None
     flight = Flight(sc, seed=seed, duration_s=duration_s, card=card, openlog_eeprom=eeprom,
                     plant_dt_ns=NS_PER_S // plant_rate_hz, vehicle_path=vehicle, ideal=ideal,
-                    board=board, firmware_path=None if firmware is None else str(firmware),
+                    board=board, escs=escs,
+                    firmware_path=None if firmware is None else str(firmware),
                     sticks=sticks)
     if tracer is not None:
         tracer.attach(flight.vehicle.wires, flight.firmware if board == "model" else None,
