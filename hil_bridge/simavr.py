@@ -28,7 +28,6 @@ from __future__ import annotations
 import bisect
 import signal
 import struct
-import subprocess
 import threading
 import time
 from dataclasses import dataclass
@@ -49,6 +48,7 @@ from firmware_model.uart_sampling import (
 )
 from firmware_model.usart import UsartSetting, usart_setting_for
 from hil_bridge.errors import BridgeError
+from hil_bridge.simavr_pipe import RunnerPipe
 
 __all__ = ["SimavrError", "SimavrFlightCpu", "elf_symbols", "RunnerCounters"]
 
@@ -122,16 +122,8 @@ class SimavrFlightCpu:
         self.pwm = PwmOutputs(settings.f_cpu_hz, settings.pwm_prescaler)
         self.period_cycles = settings.loop_period_cycles
         self.symbols = elf_symbols(elf)
-        try:
-            # a session of its own: a terminal's Ctrl-C reaches this process, which ends the
-            # run and then the runner, not the runner mid-window
-            self._proc = subprocess.Popen([str(runner), str(elf), str(settings.f_cpu_hz)],
-                                          stdin=subprocess.PIPE, stdout=subprocess.PIPE,
-                                          stderr=subprocess.PIPE, start_new_session=True)
-        except OSError as err:
-            raise SimavrError(f"cannot start the simavr runner {runner}: {err}") from err
-        self._in = self._proc.stdin
-        self._out = self._proc.stdout
+        self._pipe = RunnerPipe(runner, [str(elf), str(settings.f_cpu_hz)], SimavrError,
+                                "simavr runner")
         self.rx_link: LinkVerdict | None = None
         self._misread: list[int] | None = None
         self.rx_misread = 0
@@ -151,27 +143,13 @@ class SimavrFlightCpu:
     # ------------------------------------------------------------------------------ runner
 
     def _send(self, data: bytes) -> None:
-        try:
-            self._in.write(data)
-        except (BrokenPipeError, OSError) as err:
-            raise SimavrError(self._died("write")) from err
+        self._pipe.send(data)
 
     def _read(self, n: int) -> bytes:
-        self._in.flush()
-        data = self._out.read(n)
-        if len(data) != n:
-            raise SimavrError(self._died("read"))
-        return data
-
-    def _died(self, what: str) -> str:
-        self._proc.kill()
-        err = self._proc.stderr.read().decode(errors="replace").strip()
-        return f"the simavr runner stopped ({what}): {err or 'no message'}"
+        return self._pipe.read(n)
 
     def _expect(self, tag: bytes) -> None:
-        got = self._read(1)
-        if got != tag:
-            raise SimavrError(f"the simavr runner answered {got!r} for {tag!r}")
+        self._pipe.expect(tag)
 
     def _boot(self) -> dict[str, int]:
         """crt0 and setup() up to the timers' release; the registers then, checked against the
@@ -237,20 +215,7 @@ class SimavrFlightCpu:
 
     def close(self) -> None:
         """Stop the runner."""
-        if self._proc.poll() is None:
-            try:
-                self._in.write(b"Q")
-                self._in.close()
-            except OSError:
-                pass
-            try:
-                self._proc.wait(timeout=5)
-            except subprocess.TimeoutExpired:
-                self._proc.kill()
-                self._proc.wait()
-        for stream in (self._out, self._proc.stderr):
-            if stream is not None:
-                stream.close()
+        self._pipe.close()
 
     # ------------------------------------------------------------------------------ pins
 

@@ -18,13 +18,13 @@ zero (its first BOTTOM); crt0 and the setup before it run at boot.
 from __future__ import annotations
 
 import struct
-import subprocess
 import time
 from pathlib import Path
 from typing import Final
 
 from firmware_model.clock import ChipClock, cycle_at, ns_at
 from hil_bridge.errors import BridgeError
+from hil_bridge.simavr_pipe import RunnerPipe
 
 __all__ = ["SimavrEsc", "SimavrEscError"]
 
@@ -47,14 +47,8 @@ class SimavrEsc:
         self.f_cpu_hz = f_cpu_hz
         self.clock = ChipClock(f_cpu_hz)
         self._num, self._den = self.clock.num, self.clock.den
-        try:
-            self._proc = subprocess.Popen([str(runner), str(elf), str(f_cpu_hz)],
-                                          stdin=subprocess.PIPE, stdout=subprocess.PIPE,
-                                          stderr=subprocess.PIPE, start_new_session=True)
-        except OSError as err:
-            raise SimavrEscError(f"cannot start the ESC runner {runner}: {err}") from err
-        self._in = self._proc.stdin
-        self._out = self._proc.stdout
+        self._pipe = RunnerPipe(runner, [str(elf), str(f_cpu_hz)], SimavrEscError,
+                                "simavr ESC runner")
         self.ocr0a = 0
         self.duty_events: list[tuple[int, int]] = []
         self.now = 0  # the chip's cycle, from its time zero
@@ -70,44 +64,17 @@ class SimavrEsc:
     # ------------------------------------------------------------------------------ runner
 
     def _send(self, data: bytes) -> None:
-        try:
-            self._in.write(data)
-        except (BrokenPipeError, OSError) as err:
-            raise SimavrEscError(self._died("write")) from err
+        self._pipe.send(data)
 
     def _read(self, n: int) -> bytes:
-        self._in.flush()
-        data = self._out.read(n)
-        if len(data) != n:
-            raise SimavrEscError(self._died("read"))
-        return data
-
-    def _died(self, what: str) -> str:
-        self._proc.kill()
-        err = self._proc.stderr.read().decode(errors="replace").strip()
-        return f"the simavr ESC runner stopped ({what}): {err or 'no message'}"
+        return self._pipe.read(n)
 
     def _expect(self, tag: bytes) -> None:
-        got = self._read(1)
-        if got != tag:
-            raise SimavrEscError(f"the simavr ESC runner answered {got!r} for {tag!r}")
+        self._pipe.expect(tag)
 
     def close(self) -> None:
         """Stop the runner."""
-        if self._proc.poll() is None:
-            try:
-                self._in.write(b"Q")
-                self._in.close()
-            except OSError:
-                pass
-            try:
-                self._proc.wait(timeout=5)
-            except subprocess.TimeoutExpired:
-                self._proc.kill()
-                self._proc.wait()
-        for stream in (self._out, self._proc.stderr):
-            if stream is not None:
-                stream.close()
+        self._pipe.close()
 
     finish = close
 
