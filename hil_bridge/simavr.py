@@ -142,22 +142,13 @@ class SimavrFlightCpu:
 
     # ------------------------------------------------------------------------------ runner
 
-    def _send(self, data: bytes) -> None:
-        self._pipe.send(data)
-
-    def _read(self, n: int) -> bytes:
-        return self._pipe.read(n)
-
-    def _expect(self, tag: bytes) -> None:
-        self._pipe.expect(tag)
-
     def _boot(self) -> dict[str, int]:
         """crt0 and setup() up to the timers' release; the registers then, checked against the
         settings the binary was built from."""
-        self._send(b"B")
-        self._expect(b"B")
-        self.origin_cycle = _U64.unpack(self._read(8))[0]
-        regs = dict(zip(_REGS, self._read(len(_REGS)), strict=True))
+        self._pipe.send(b"B")
+        self._pipe.expect(b"B")
+        self.origin_cycle = _U64.unpack(self._pipe.read(8))[0]
+        regs = dict(zip(_REGS, self._pipe.read(len(_REGS)), strict=True))
         s, u = self.settings, self.usart_setting
         want = {
             "TCCR0A": 0xA3, "TCCR2A": 0xA3,  # fast PWM, OC0A/OC0B (OC2A/OC2B) non-inverting
@@ -176,9 +167,9 @@ class SimavrFlightCpu:
 
     def read_memory(self, address: int, length: int) -> bytes:
         """`length` bytes of the chip's data space from `address`."""
-        self._send(b"M" + struct.pack("<HH", address, length))
-        self._expect(b"M")
-        return self._read(length)
+        self._pipe.send(b"M" + struct.pack("<HH", address, length))
+        self._pipe.expect(b"M")
+        return self._pipe.read(length)
 
     def read_symbol(self, name: str) -> bytes:
         """The bytes of a global of the binary (by its ELF symbol)."""
@@ -200,14 +191,14 @@ class SimavrFlightCpu:
     def profile(self) -> dict[str, int]:
         """Cycles per function of the binary since time zero (its ELF symbols; an ISR's
         entry, the runner's 4 response cycles, is charged to the instruction before it)."""
-        self._send(b"P")
-        self._expect(b"P")
-        n, = struct.unpack("<I", self._read(4))
+        self._pipe.send(b"P")
+        self._pipe.expect(b"P")
+        n, = struct.unpack("<I", self._pipe.read(4))
         funcs = sorted((v, v + size, name) for name, (v, size) in self.symbols.items()
                        if size and v < _DATA_OFFSET)
         out: dict[str, int] = {}
         starts = [f[0] for f in funcs]
-        for addr, _execs, cycles in struct.iter_unpack("<IQQ", self._read(n * 20)):
+        for addr, _execs, cycles in struct.iter_unpack("<IQQ", self._pipe.read(n * 20)):
             i = bisect.bisect_right(starts, addr) - 1
             name = funcs[i][2] if i >= 0 and addr < funcs[i][1] else f"0x{addr:04x}"
             out[name] = out.get(name, 0) + cycles
@@ -243,7 +234,7 @@ class SimavrFlightCpu:
         num, den = self._num, self._den
         body = b"".join(_TX.pack(cycle_at(t, num, den), b) for t, b in zip(times_ns, data,
                                                                               strict=True))
-        self._send(b"R" + struct.pack("<I", len(data)) + body)
+        self._pipe.send(b"R" + struct.pack("<I", len(data)) + body)
 
     def icp1_edges(self, level0: int, times_ns: list[int]) -> None:
         """The ICP1 pin at `level0` from times_ns[0], toggling at each later time."""
@@ -252,7 +243,7 @@ class SimavrFlightCpu:
         num, den = self._num, self._den
         body = b"".join(_TX.pack(cycle_at(t, num, den), (level0 + i) & 1)
                         for i, t in enumerate(times_ns))
-        self._send(b"E" + struct.pack("<I", len(times_ns)) + body)
+        self._pipe.send(b"E" + struct.pack("<I", len(times_ns)) + body)
 
     def run_until(self, t_ns: int) -> FirmwareOutputs:
         """Run every cycle that starts before t_ns; what left TXD and the PWM pins."""
@@ -293,25 +284,25 @@ class SimavrFlightCpu:
     def _window(self, end: int) -> None:
         """One round trip: run the chip to cycle `end`; take what it did."""
         num, den = self._num, self._den
-        self._send(b"U" + _U64.pack(end))
-        self._expect(b"U")
-        self.now = _U64.unpack(self._read(8))[0]
-        n, = struct.unpack("<I", self._read(4))
-        for stop, b in _TX.iter_unpack(self._read(n * _TX.size)):
+        self._pipe.send(b"U" + _U64.pack(end))
+        self._pipe.expect(b"U")
+        self.now = _U64.unpack(self._pipe.read(8))[0]
+        n, = struct.unpack("<I", self._pipe.read(4))
+        for stop, b in _TX.iter_unpack(self._pipe.read(n * _TX.size)):
             self._tx_t.append(ns_at(stop, num, den))
             self._tx_b.append(b)
-        n, = struct.unpack("<I", self._read(4))
+        n, = struct.unpack("<I", self._pipe.read(4))
         pwm = self.pwm
-        for cycle, ch, value in _OCR.iter_unpack(self._read(n * _OCR.size)):
+        for cycle, ch, value in _OCR.iter_unpack(self._pipe.read(n * _OCR.size)):
             pwm.write(ch, value, cycle)
-        n, = struct.unpack("<I", self._read(4))
+        n, = struct.unpack("<I", self._pipe.read(4))
         for start, stop, imu, ppm, chk, ctl, pw, lg, isr, parse, drains in _TICK.iter_unpack(
-                self._read(n * _TICK.size)):
+                self._pipe.read(n * _TICK.size)):
             self.ticks.append(TickRecord(start, stop, 0, imu, ppm, chk, ctl, pw, lg, isr, True, drains))
             self.parse.append((parse, drains))
             if stop - start > self.period_cycles:
                 self.overruns += 1
-        self.counters = RunnerCounters(*_COUNTERS.unpack(self._read(_COUNTERS.size)))
+        self.counters = RunnerCounters(*_COUNTERS.unpack(self._pipe.read(_COUNTERS.size)))
 
     # ------------------------------------------------------------------------------ state
 

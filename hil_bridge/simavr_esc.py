@@ -57,20 +57,11 @@ class SimavrEsc:
         self.windows = 0
         self.wall_s = 0.0  # wall time in the runner's windows
         self._t_ns = 0
-        self._send(b"B")
-        self._expect(b"B")
-        self.origin_cycle = _U64.unpack(self._read(8))[0]
+        self._pipe.send(b"B")
+        self._pipe.expect(b"B")
+        self.origin_cycle = _U64.unpack(self._pipe.read(8))[0]
 
     # ------------------------------------------------------------------------------ runner
-
-    def _send(self, data: bytes) -> None:
-        self._pipe.send(data)
-
-    def _read(self, n: int) -> bytes:
-        return self._pipe.read(n)
-
-    def _expect(self, tag: bytes) -> None:
-        self._pipe.expect(tag)
 
     def close(self) -> None:
         """Stop the runner."""
@@ -91,7 +82,7 @@ class SimavrEsc:
             num, den = self._num, self._den
             body = b"".join(_EDGE.pack(cycle_at(t, num, den), (level0 + i) & 1)
                             for i, t in enumerate(times))
-            self._send(b"E" + struct.pack("<I", len(times)) + body)
+            self._pipe.send(b"E" + struct.pack("<I", len(times)) + body)
         self.advance(until_ns)
 
     def advance(self, t_ns: int) -> None:
@@ -102,14 +93,14 @@ class SimavrEsc:
         self._t_ns = t_ns
         num, den = self._num, self._den
         started = time.perf_counter()
-        self._send(b"U" + _U64.pack(cycle_at(t_ns, num, den)))
-        self._expect(b"U")
-        self.now = _U64.unpack(self._read(8))[0]
-        n, = struct.unpack("<I", self._read(4))
-        for cycle, value in _EDGE.iter_unpack(self._read(n * _EDGE.size)):
+        self._pipe.send(b"U" + _U64.pack(cycle_at(t_ns, num, den)))
+        self._pipe.expect(b"U")
+        self.now = _U64.unpack(self._pipe.read(8))[0]
+        n, = struct.unpack("<I", self._pipe.read(4))
+        for cycle, value in _EDGE.iter_unpack(self._pipe.read(n * _EDGE.size)):
             self.duty_events.append((ns_at(cycle, num, den), value))
             self.ocr0a = value
-        self.isr_cycles, self.instructions = struct.unpack("<QQ", self._read(16))
+        self.isr_cycles, self.instructions = struct.unpack("<QQ", self._pipe.read(16))
         self.windows += 1
         self.wall_s += time.perf_counter() - started
 

@@ -31,6 +31,7 @@ FIRMWARE_DIR = BENCH_DIR.parent / "avr_firmware"
 RUNNER_SOURCE = BENCH_DIR / "simavr_runner.c"
 PROFILE_SOURCE = BENCH_DIR / "simavr_profile.c"
 RUNNER_SETUP = BENCH_DIR / "simavr_bench_setup.h"  # shared by both runners
+LOCKSTEP_SETUP = BENCH_DIR / "simavr_lockstep.h"  # shared by the board and ESC runners
 BOARD_SOURCE = BENCH_DIR / "simavr_board.c"  # the whole flight binary as a board (lockstep)
 ESC_SOURCE = BENCH_DIR / "simavr_esc.c"  # the ESC binary as an ESC (lockstep)
 SIMAVR_INCLUDE = Path("/usr/include/simavr")
@@ -115,7 +116,8 @@ def build_runner(build_dir: Path, source: Path = RUNNER_SOURCE) -> Path:
     `source` may name the profiling variant, PROFILE_SOURCE.
     """
     build_dir.mkdir(parents=True, exist_ok=True)
-    digest = hashlib.sha256(source.read_bytes() + RUNNER_SETUP.read_bytes()).hexdigest()[:12]
+    headers = RUNNER_SETUP.read_bytes() + LOCKSTEP_SETUP.read_bytes()  # a header change rebuilds
+    digest = hashlib.sha256(source.read_bytes() + headers).hexdigest()[:12]
     runner = build_dir / f"{source.stem}-{digest}"
     if not runner.exists():
         _run(

@@ -62,6 +62,9 @@
 #include "sim_interrupts.h"
 #include "sim_io.h"
 
+#define LOCKSTEP_NAME "simavr_board"
+#include "simavr_lockstep.h"
+
 typedef unsigned long long u64;
 
 /* ATmega328P data-space addresses (avr-libc iom328p.h) */
@@ -147,17 +150,6 @@ static struct {
     uint32_t tx_count, ocr_count, tick_count;
 } B;
 
-static void die(const char *fmt, ...)
-{
-    va_list ap;
-    va_start(ap, fmt);
-    fprintf(stderr, "simavr_board: ");
-    vfprintf(stderr, fmt, ap);
-    fputc('\n', stderr);
-    va_end(ap);
-    exit(3);
-}
-
 static void put(unsigned char **buf, size_t *n, size_t *cap, const void *p, size_t len)
 {
     if (*n + len > *cap) {
@@ -204,7 +196,6 @@ static void mirror(void)
     B.avr->data[A_TIMSK1] = B.timsk1;
 }
 
-static void charge_isr_start(void);
 
 static void on_running(struct avr_irq_t *irq, uint32_t value, void *param)
 {
@@ -593,18 +584,6 @@ static void run(void)
     }
 }
 
-static void read_exact(void *p, size_t n)
-{
-    if (fread(p, 1, n, stdin) != n)
-        exit(0); /* the driver went away */
-}
-
-static void write_out(const void *p, size_t n)
-{
-    if (fwrite(p, 1, n, stdout) != n)
-        exit(0);
-}
-
 static void add_events(uint8_t kind)
 {
     uint32_t n;
@@ -724,30 +703,9 @@ static void profile(void)
     fflush(stdout);
 }
 
-static void quiet_logger(struct avr_t *avr, const int level, const char *format, va_list ap)
-{
-    if (level <= LOG_ERROR)
-        vfprintf(stderr, format, ap);
-}
-
 int main(int argc, char **argv)
 {
-    if (argc < 2) {
-        fprintf(stderr, "usage: %s FIRMWARE.elf [F_CPU]\n", argv[0]);
-        return 2;
-    }
-    avr_global_logger_set(quiet_logger);
-    elf_firmware_t firmware;
-    memset(&firmware, 0, sizeof firmware);
-    if (elf_read_firmware(argv[1], &firmware))
-        die("cannot read firmware %s", argv[1]);
-    avr_t *avr = avr_make_mcu_by_name("atmega328p");
-    if (!avr)
-        die("libsimavr has no atmega328p");
-    avr_init(avr);
-    avr->frequency = argc > 2 ? strtoul(argv[2], NULL, 10) : 8000000UL;
-    avr->log = LOG_ERROR;
-    avr_load_firmware(avr, &firmware);
+    avr_t *avr = lockstep_load(argc, argv, "atmega328p", 8000000UL);
     B.avr = avr;
     B.prof_n = calloc((avr->flashend + 1) / 2, sizeof *B.prof_n);
     B.prof_c = calloc((avr->flashend + 1) / 2, sizeof *B.prof_c);

@@ -43,6 +43,9 @@
 #include "sim_interrupts.h"
 #include "sim_io.h"
 
+#define LOCKSTEP_NAME "simavr_esc"
+#include "simavr_lockstep.h"
+
 typedef unsigned long long u64;
 
 /* ATtiny13A data-space addresses (avr-libc iotn13a.h, I/O + 0x20) */
@@ -75,17 +78,6 @@ static struct {
     size_t out_n, out_cap;
     uint32_t out_count;
 } E;
-
-static void die(const char *fmt, ...)
-{
-    va_list ap;
-    va_start(ap, fmt);
-    fprintf(stderr, "simavr_esc: ");
-    vfprintf(stderr, fmt, ap);
-    fputc('\n', stderr);
-    va_end(ap);
-    exit(3);
-}
 
 static u64 now(void) { return E.avr->cycle; }
 
@@ -267,18 +259,6 @@ static void step(void)
         E.avr->interrupt_state = avr_has_pending_interrupts(E.avr) ? 1 : 0;
 }
 
-static void read_exact(void *p, size_t n)
-{
-    if (fread(p, 1, n, stdin) != n)
-        exit(0); /* the driver went away */
-}
-
-static void write_out(const void *p, size_t n)
-{
-    if (fwrite(p, 1, n, stdout) != n)
-        exit(0);
-}
-
 static void boot(void)
 {
     E.limit = (u64)-1;
@@ -342,30 +322,9 @@ static void run_until(void)
     E.out_count = 0;
 }
 
-static void quiet_logger(struct avr_t *avr, const int level, const char *format, va_list ap)
-{
-    if (level <= LOG_ERROR)
-        vfprintf(stderr, format, ap);
-}
-
 int main(int argc, char **argv)
 {
-    if (argc < 2) {
-        fprintf(stderr, "usage: %s FIRMWARE.elf [F_CPU]\n", argv[0]);
-        return 2;
-    }
-    avr_global_logger_set(quiet_logger);
-    elf_firmware_t firmware;
-    memset(&firmware, 0, sizeof firmware);
-    if (elf_read_firmware(argv[1], &firmware))
-        die("cannot read firmware %s", argv[1]);
-    avr_t *avr = avr_make_mcu_by_name("attiny13");
-    if (!avr)
-        die("libsimavr has no attiny13");
-    avr_init(avr);
-    avr->frequency = argc > 2 ? strtoul(argv[2], NULL, 10) : 9600000UL;
-    avr->log = LOG_ERROR;
-    avr_load_firmware(avr, &firmware);
+    avr_t *avr = lockstep_load(argc, argv, "attiny13", 9600000UL);
     E.avr = avr;
     static const avr_io_addr_t mine[] = {A_PCMSK, A_PINB, A_TCCR0A, A_TCNT0, A_TCCR0B,
                                          A_OCR0A, A_TIFR0, A_TIMSK0, A_GIFR, A_GIMSK};
