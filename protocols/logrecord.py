@@ -27,6 +27,7 @@ stream (CPU reset without an OpenLog reset) is not recognised: its bytes are rep
 """
 
 import functools
+import struct
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass
 
@@ -78,9 +79,23 @@ DEFAULT_LAYOUT: Layout = tuple(
 )
 
 
+# Layouts check_layout has passed, by identity and by value: a record decode checks its layout
+# every call, and the checks cost 100 us against a few for the decode itself (hashing a layout
+# costs 15 us, so the layout object a caller passes again is known by its id first).
+_VALID_LAYOUTS: set[Layout] = set()
+_VALID_BY_ID: dict[int, Layout] = {}
+
+
 def check_layout(layout: Sequence[LogField], error: type[ProtocolError] = BuildError) -> Layout:
     """Validate a layout (raising `error`) and return it as a tuple."""
     layout = tuple(layout)
+    if _VALID_BY_ID.get(id(layout)) is layout:
+        return layout
+    try:
+        if layout in _VALID_LAYOUTS:
+            return layout
+    except TypeError:  # an unhashable entry: not a LogField, the checks below say so
+        pass
     if not layout or layout[0] != LogField("seq", "u16", "1"):
         raise error("a layout starts with seq:u16:1")
     names: set[str] = set()
@@ -102,6 +117,9 @@ def check_layout(layout: Sequence[LogField], error: type[ProtocolError] = BuildE
         names.add(f.name)
     if payload_size(layout) > 0xFF:
         raise error(f"payload of {payload_size(layout)} bytes does not fit the u8 LEN")
+    if len(_VALID_LAYOUTS) < 256:
+        _VALID_LAYOUTS.add(layout)
+        _VALID_BY_ID[id(layout)] = layout  # held here, so its id is not reused
     return layout
 
 
@@ -212,14 +230,18 @@ def decode_binary(layout: Sequence[LogField], record: bytes) -> tuple[int, ...]:
         raise ProtocolError("binary record does not start with A5 5A")
     if record[2] != payload_size(layout):
         raise FrameLengthError(f"LEN {record[2]} != layout payload {payload_size(layout)}")
-    try:
-        parsed = record_struct(layout).parse(record)
-    except cs.ChecksumError as err:
-        raise ChecksumError("log record CRC mismatch") from err
-    except cs.ConstructError as err:
-        raise ProtocolError(f"bad binary record: {err}") from err
-    payload = parsed.body.value.payload
-    return tuple(payload[f.name] for f in layout)
+    if crc16_xmodem(record[2:-2]) != int.from_bytes(record[-2:], "big"):  # CRC MSB first
+        raise ChecksumError("log record CRC mismatch")
+    return _payload_struct(layout).unpack_from(record, 3)
+
+
+@functools.lru_cache(maxsize=64)
+def _payload_struct(layout: Layout) -> struct.Struct:
+    """The payload as one `struct.Struct`: the decoder's path, some 20 times faster than
+    `record_struct`, which stays the encoder; tests/protocols/test_logrecord.py holds the two
+    to each other."""
+    codes = {"u8": "B", "s8": "b", "u16": "H", "s16": "h", "u32": "I", "s32": "i"}
+    return struct.Struct("<" + "".join(codes[f.ctype] for f in layout))
 
 
 def decode_text(layout: Sequence[LogField], line: bytes) -> tuple[int, ...]:

@@ -215,3 +215,18 @@ def test_fuzz_only_protocol_errors():
                 target(bytes(data[: rng.randrange(len(data) + 1)]))
             except ProtocolError:
                 pass
+
+
+@settings(max_examples=200, deadline=None)
+@given(layout_and_values(), st.data())
+def test_decoder_equals_the_construct_struct(case, data):
+    """decode_binary unpacks with struct (protocols/logrecord.py `_payload_struct`); the construct
+    Struct the encoder uses must read every record with a good CRC to the same values."""
+    from protocols.logrecord import payload_size, record_struct
+
+    layout, _values = case
+    payload = data.draw(st.binary(min_size=payload_size(layout), max_size=payload_size(layout)))
+    body = bytes([payload_size(layout)]) + payload
+    record = b"\xa5\x5a" + body + crc16_xmodem(body).to_bytes(2, "big")
+    theirs = record_struct(layout).parse(record).body.value.payload
+    assert decode_binary(layout, record) == tuple(theirs[f.name] for f in layout)

@@ -201,3 +201,33 @@ def test_dcm_is_column_major_as_vectornavs_library_reads_it() -> None:
     assert FIELDS_BY_KEY["attitude_dcm"].units.startswith("column-major")
     with pytest.raises(BuildError):
         dcm_rows(dcm[:8])
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.data())
+def test_decoder_equals_the_construct_struct(data: st.DataObject) -> None:
+    """parse_binary unpacks with struct (protocols/vn100/binary.py `_payload_struct`); the
+    construct Struct the encoder uses must read every packet, NaNs and all, to the same values."""
+    from protocols.vn100.binary import BINARY_FIELDS, binary_layout
+
+    chosen = data.draw(st.lists(st.sampled_from(BINARY_FIELDS), min_size=1, unique=True))
+    masks: dict[int, int] = {}
+    for f in chosen:
+        masks[f.group] = masks.get(f.group, 0) | f.mask
+    layout = binary_layout(sum(masks), [masks[g] for g in sorted(masks)])
+    payload = data.draw(st.binary(min_size=layout.length - 2 - len(layout.header),
+                                  max_size=layout.length - 2 - len(layout.header)))
+    body = layout.header[1:] + payload
+    packet = layout.header[:1] + body + crc16_xmodem(body).to_bytes(2, "big")
+    mine = parse_binary(packet)
+    theirs = layout.frame.parse(packet).body.value.payload
+
+    def bits(value: object) -> bytes:  # NaN != NaN; compare what was on the wire
+        values = value if isinstance(value, tuple) else (value,)
+        return b"".join(struct.pack("<d", v) if isinstance(v, float) else v.to_bytes(8, "little")
+                        for v in values)
+
+    assert set(mine) == {m.key for m in layout.members} | {"groups", "fields"}
+    for m in layout.members:
+        assert type(mine[m.key]) is type(theirs[m.key]) or m.count > 1
+        assert bits(mine[m.key]) == bits(tuple(theirs[m.key]) if m.count > 1 else theirs[m.key])
