@@ -2,6 +2,7 @@
 
     python -m tools.fuzz_codecs --seconds 60 [--seed N] [--target NAME ...] [--mode M]
     python -m tools.fuzz_codecs --seconds 60 --coverage      # branch coverage per module
+    python -m tools.fuzz_codecs --inputs 10000000 --jobs 2 --state FILE --progress 600
     python -m tools.fuzz_codecs --engine atheris --target vn100.framer -- -max_total_time=60
 
 The default engine is a seeded mutational fuzzer. Each round picks a target and makes one
@@ -21,6 +22,13 @@ that got past the format's checksum ("-" for a format without one), the share th
 to something, the declared errors, and the undeclared ones; the exit code is 1 if any target
 failed.
 
+Each target has its own random stream and corpus (tools/fuzz_state.py), and the target with
+the fewest inputs so far goes next, so every target gets the same number of inputs, and the
+same inputs whatever `--jobs` (the number of worker processes) and wherever a run was stopped.
+`--state FILE` is for a long run: the run is saved to FILE every minute, on Ctrl-C or SIGTERM
+(exit 130, after the slices in flight, at most 10 s, are done) and at the end, and a run
+given an existing FILE resumes from it, its inputs and figures continuing where they stopped.
+
 `--coverage` measures branch coverage of each decoder module with coverage.py
 (tools/fuzz_coverage.py). coverage.py traces Python only, so the run must use the pure sources:
 the tool re-runs itself with KAYLION_NATIVE=0 (tools/native.py), whatever the build.
@@ -32,13 +40,17 @@ the tool re-runs itself with KAYLION_NATIVE=0 (tools/native.py), whatever the bu
 from __future__ import annotations
 
 import argparse
+import functools
+import math
 import os
 import random
+import signal
 import subprocess
 import sys
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from pathlib import Path
 
 import protocols.logrecord as logrecord
 import protocols.openlog as openlog
@@ -47,6 +59,7 @@ import protocols.ppm as ppm
 import protocols.vn100 as vn100
 from protocols import ProtocolError
 from tools.fuzz_frames import SHAPES
+from tools.fuzz_state import StateFileError, TargetRun, TargetStats, load_runs, save_runs
 
 MODES = ("mixed", "structure", "garbage")
 
@@ -84,23 +97,6 @@ def seed_corpus() -> list[bytes]:
             bytes(range(256))]
 
 
-@dataclass
-class TargetStats:
-    tried: int = 0
-    declared_errors: int = 0
-    failures: list[tuple[bytes, str]] = field(default_factory=list)
-    structured: int = 0  # inputs made structure-aware
-    checked: int = 0  # inputs of a format with a checksum (all of them, or none)
-    past_checksum: int = 0  # inputs that got past it (tools/fuzz_frames.py `Shape`)
-    decoded: int = 0  # inputs the target decoded to something
-    first_failure: int | None = None  # the number of the input (1-based) that failed first
-
-    @property
-    def past_share(self) -> float | None:
-        """Share of inputs past the checksum; None for a format without one."""
-        return self.past_checksum / self.checked if self.checked else None
-
-
 def mutate(rng: random.Random, data: bytes, corpus: list[bytes]) -> bytes:
     """One random mutation of `data` (several may stack)."""
     buf = bytearray(data)
@@ -132,30 +128,19 @@ def mutate(rng: random.Random, data: bytes, corpus: list[bytes]) -> bytes:
     return bytes(buf[:4096])
 
 
-def run_mutational(targets: dict[str, Target], seconds: float, seed: int, *,
-                   mode: str = "mixed", max_inputs: int | None = None,
-                   progress: Callable[[dict[str, TargetStats]], None] | None = None,
-                   progress_every_s: float = 600.0) -> dict[str, TargetStats]:
-    """Fuzz `targets` for `seconds` (or until each has had `max_inputs`); stats per target.
-    `progress(stats)` is called every `progress_every_s` of the run (a long run's figures so
-    far, should it be stopped)."""
-    if mode not in MODES:
-        raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
-    rng = random.Random(seed)
-    corpus = seed_corpus()
-    stats = {name: TargetStats() for name in targets}
-    names = sorted(targets)
-    now = time.monotonic()
-    deadline = now + seconds
-    next_progress = now + progress_every_s
-    while names and (now := time.monotonic()) < deadline:
-        if progress is not None and now >= next_progress:
-            progress(stats)
-            next_progress = now + progress_every_s
-        for _ in range(64):  # check the clock every 64 inputs
-            name = rng.choice(names)
-            st = stats[name]
-            shape = SHAPES.get(name)
+def fuzz_inputs(run: TargetRun, target: Target, mode: str, *, count: int | None = None,
+                until: float = math.inf) -> None:
+    """Give `target` its next inputs: `count` of them, or until time.monotonic() passes `until`
+    (checked every 64 inputs). The inputs depend on the run's random state alone (tools/
+    fuzz_state.py), not on how a run is cut into these calls."""
+    rng, corpus, st = run.rng, run.corpus, run.stats
+    shape = SHAPES.get(run.name)
+    done = 0
+    while True:
+        for _ in range(64):
+            if count is not None and done >= count:
+                return
+            done += 1
             structured = shape is not None and (
                 mode == "structure" or mode == "mixed" and rng.random() < 2 / 3)
             if structured:
@@ -166,7 +151,7 @@ def run_mutational(targets: dict[str, Target], seconds: float, seed: int, *,
             st.tried += 1
             result = None
             try:
-                result = targets[name](data)
+                result = target(data)
             except ProtocolError:
                 st.declared_errors += 1
             except Exception as err:  # noqa: BLE001 - anything undeclared is the finding
@@ -183,11 +168,127 @@ def run_mutational(targets: dict[str, Target], seconds: float, seed: int, *,
                     st.past_checksum += 1
             if rng.random() < 0.01 and len(corpus) < 2000:
                 corpus.append(data)
-            if max_inputs is not None and st.tried >= max_inputs:
-                names.remove(name)
-                if not names:
+        if time.monotonic() >= until:
+            return
+
+
+def start_runs(names: list[str], seed: int, mode: str,
+               state: Path | None = None) -> dict[str, TargetRun]:
+    """Each target's run: resumed from `state` where it holds one, else from the start
+    (StateFileError if `state` exists and cannot be resumed)."""
+    if mode not in MODES:
+        raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
+    saved = load_runs(state, seed, mode) if state is not None and state.exists() else {}
+    corpus = seed_corpus()
+    return {name: saved.get(name) or TargetRun.start(name, seed, corpus) for name in names}
+
+
+def run_mutational(targets: dict[str, Target], seconds: float, seed: int, *,
+                   mode: str = "mixed", max_inputs: int | None = None,
+                   progress: Callable[[dict[str, TargetStats]], None] | None = None,
+                   progress_every_s: float = 600.0, jobs: int = 1) -> dict[str, TargetStats]:
+    """Fuzz `targets` for `seconds` (or until each has had `max_inputs`); stats per target.
+    `progress(stats)` is called every `progress_every_s` of the run (a long run's figures so
+    far, should it be stopped). `jobs` > 1 fuzzes in that many processes (the named targets of
+    `all_targets` only: a worker finds its target by name)."""
+    runs = start_runs(sorted(targets), seed, mode)
+    fuzz_runs(runs, targets, seconds, mode, max_inputs=max_inputs, progress=progress,
+              progress_every_s=progress_every_s, jobs=jobs)
+    return {name: run.stats for name, run in runs.items()}
+
+
+def fuzz_runs(runs: dict[str, TargetRun], targets: dict[str, Target], seconds: float,
+              mode: str, *, max_inputs: int | None = None,
+              progress: Callable[[dict[str, TargetStats]], None] | None = None,
+              progress_every_s: float = 600.0, jobs: int = 1,
+              save: Callable[[dict[str, TargetRun]], None] | None = None,
+              save_every_s: float = 60.0, slice_s: float = 10.0) -> bool:
+    """Advance `runs` in place, the target furthest behind first, until `seconds` pass or every
+    target has `max_inputs`; `save(runs)` every `save_every_s` and at the end. With `jobs` > 1
+    each slice (at most `slice_s`) runs in a worker process. Returns True if stopped by Ctrl-C
+    (KeyboardInterrupt): the slices in flight are finished and kept, then `save` runs."""
+    if jobs > 1 and set(targets) - set(all_targets()):
+        raise ValueError("jobs > 1 fuzzes only the named targets of all_targets()")
+    now = time.monotonic()
+    deadline = now + seconds
+    next_progress, next_save = now + progress_every_s, now + save_every_s
+
+    def wanted(name: str) -> int | None:
+        return None if max_inputs is None else max_inputs - runs[name].stats.tried
+
+    def behind(busy: set[str]) -> str | None:
+        open_ = [n for n in runs if n not in busy and ((w := wanted(n)) is None or w > 0)]
+        return min(open_, key=lambda n: runs[n].stats.tried, default=None)
+
+    def chores(now: float) -> None:
+        nonlocal next_progress, next_save
+        if progress is not None and now >= next_progress:
+            progress({name: run.stats for name, run in runs.items()})
+            next_progress = now + progress_every_s
+        if save is not None and now >= next_save:
+            save(runs)
+            next_save = now + save_every_s
+
+    interrupted = False
+    try:
+        if jobs <= 1:
+            while (name := behind(set())) is not None and (now := time.monotonic()) < deadline:
+                chores(now)
+                left = wanted(name)
+                fuzz_inputs(runs[name], targets[name], mode,
+                            count=64 if left is None else min(64, left), until=deadline)
+        else:
+            interrupted = _fuzz_in_workers(runs, mode, jobs, deadline, slice_s, wanted, behind,
+                                           chores)
+    except KeyboardInterrupt:
+        interrupted = True
+    if save is not None:
+        save(runs)
+    return interrupted
+
+
+def _fuzz_in_workers(runs: dict[str, TargetRun], mode: str, jobs: int, deadline: float,
+                     slice_s: float, wanted: Callable[[str], int | None],
+                     behind: Callable[[set[str]], str | None],
+                     chores: Callable[[float], None]) -> bool:
+    interrupted = False
+    with ProcessPoolExecutor(max_workers=jobs, initializer=_worker_init) as pool:
+        flying: dict[Future[TargetRun], str] = {}
+        while True:
+            now = time.monotonic()
+            while not interrupted and now < deadline and len(flying) < jobs:
+                name = behind(set(flying.values()))
+                if name is None:
                     break
-    return stats
+                flying[pool.submit(_fuzz_slice, runs[name], mode, wanted(name),
+                                   min(deadline, now + slice_s) - now)] = name
+            if not flying:
+                return interrupted
+            try:
+                done, _ = wait(flying, timeout=1.0, return_when=FIRST_COMPLETED)
+            except KeyboardInterrupt:  # the workers ignore it: let them finish their slices
+                print(f"kaylion fuzz: stopping; the slices in flight end within {slice_s:.0f} s",
+                      file=sys.stderr, flush=True)
+                interrupted = True
+                continue
+            for future in done:
+                runs[flying.pop(future)] = future.result()
+            chores(time.monotonic())
+
+
+def _worker_init() -> None:
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent stops the run (fuzz_runs)
+
+
+def _fuzz_slice(run: TargetRun, mode: str, count: int | None, seconds: float) -> TargetRun:
+    fuzz_inputs(run, _worker_targets()[run.name], mode, count=count,
+                until=time.monotonic() + seconds)
+    return run
+
+
+@functools.cache
+def _worker_targets() -> dict[str, Target]:
+    return all_targets()
 
 
 def run_atheris(target: Target, argv: list[str]) -> int:
@@ -228,6 +329,11 @@ def main(argv: list[str] | None = None) -> int:
                         help="stop each target after N inputs (default: run for --seconds)")
     parser.add_argument("--progress", type=float, metavar="S",
                         help="print the table so far every S seconds (a long run)")
+    parser.add_argument("--jobs", type=int, default=1, metavar="N",
+                        help="fuzz in N processes (default 1); the inputs are the same")
+    parser.add_argument("--state", type=Path, metavar="FILE",
+                        help="save the run to FILE every minute and at the end, and resume "
+                             "from it if it exists (a long run)")
     parser.add_argument("--coverage", action="store_true",
                         help="branch coverage of each decoder module (coverage.py, pure Python)")
     parser.add_argument("--list", action="store_true", help="list the targets and exit")
@@ -251,6 +357,9 @@ def main(argv: list[str] | None = None) -> int:
     if args.inputs is not None and args.inputs <= 0:
         print("kaylion fuzz: --inputs must be positive", file=sys.stderr)
         return 2
+    if args.jobs <= 0:
+        print("kaylion fuzz: --jobs must be positive", file=sys.stderr)
+        return 2
     if args.engine == "atheris":
         if len(targets) != 1:
             print("kaylion fuzz: atheris fuzzes one --target at a time", file=sys.stderr)
@@ -265,12 +374,39 @@ def main(argv: list[str] | None = None) -> int:
             print(line)
         print(flush=True)
 
-    stats = run_mutational(targets, args.seconds, args.seed, mode=args.mode,
-                           max_inputs=args.inputs, progress=show if args.progress else None,
-                           progress_every_s=args.progress or 600.0)
+    try:
+        runs = start_runs(sorted(targets), args.seed, args.mode, args.state)
+    except StateFileError as err:
+        print(f"kaylion fuzz: {err}", file=sys.stderr)
+        return 2
+    state = args.state
+    save = None if state is None else (
+        lambda runs: save_runs(state, args.seed, args.mode, runs))
+    if save is not None:
+        try:
+            save(runs)  # an unwritable --state fails now, not after an hour
+        except OSError as err:
+            print(f"kaylion fuzz: cannot write --state {state}: {err}", file=sys.stderr)
+            return 2
+    signal.signal(signal.SIGTERM, _stop)  # a shutdown saves the state as Ctrl-C does
+    already = sum(run.stats.tried for run in runs.values())
+    interrupted = fuzz_runs(runs, targets, args.seconds, args.mode, max_inputs=args.inputs,
+                            progress=show if args.progress else None,
+                            progress_every_s=args.progress or 600.0, jobs=args.jobs, save=save)
+    stats = {name: run.stats for name, run in runs.items()}
+    if already:
+        print(f"resumed from {state} at {already} inputs")
     for line in format_stats(stats, time.monotonic() - start, args.seed, args.mode):
         print(line)
+    if interrupted:
+        print("kaylion fuzz: stopped" + ("" if state is None else f"; resume with --state {state}"),
+              file=sys.stderr)
+        return 130
     return 1 if any(s.failures for s in stats.values()) else 0
+
+
+def _stop(signum: int, frame: object) -> None:
+    raise KeyboardInterrupt
 
 
 def _share(value: float | None) -> str:

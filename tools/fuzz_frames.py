@@ -67,21 +67,28 @@ class Shape:
 
 # ---------------------------------------------------------------------------- field values
 
+# Drawn with `rng.random()` indexing, not `choice`: input making is most of a VN-100 target's
+# fuzzing time (the log values' note above).
+_F32_SPECIAL_BYTES = tuple(bits.to_bytes(4, "little") for bits in F32_SPECIALS)
+_PACK_F32 = struct.Struct("<f").pack
+
+
 def _f32(rng: random.Random) -> bytes:
     r = rng.random()
     if r < 0.35:
-        bits = rng.choice(F32_SPECIALS)
-    elif r < 0.5:
-        bits = rng.getrandbits(32)
-    else:  # a plausible measurement, or a large one
-        return struct.pack("<f", rng.uniform(-400.0, 400.0) * (1e6 if r > 0.95 else 1.0))
-    return bits.to_bytes(4, "little")
+        return _F32_SPECIAL_BYTES[int(r / 0.35 * len(_F32_SPECIAL_BYTES))]
+    if r < 0.5:
+        return rng.getrandbits(32).to_bytes(4, "little")
+    # a plausible measurement, or a large one
+    return _PACK_F32((rng.random() * 800.0 - 400.0) * (1e6 if r > 0.95 else 1.0))
 
 
 def _uint(rng: random.Random, bits: int) -> int:
     top = (1 << bits) - 1
-    return rng.choice((0, 1, top, top >> 1, (top >> 1) + 1, 0x1A1A1A1A1A1A1A1A & top,
-                       rng.getrandbits(bits), rng.getrandbits(bits)))
+    pick = int(rng.random() * 8)
+    if pick >= 6:
+        return rng.getrandbits(bits)
+    return (0, 1, top, top >> 1, (top >> 1) + 1, 0x1A1A1A1A1A1A1A1A & top)[pick]
 
 
 def _element(rng: random.Random, element: str) -> bytes:
@@ -267,15 +274,26 @@ _LOG_STRUCT = struct.Struct("<" + "".join(
     for f in DEFAULT_LAYOUT))
 
 
+# Input making is most of a log target's fuzzing time, so the value draws index with
+# `rng.random()` (one C call) rather than `choice` and `randint` (several Python frames each).
+_LOG_EDGES = {ctype: (lo, hi, 0, -1 if lo else 1, 0x1A, 0x1A1A & hi)
+              for ctype, (_, lo, hi) in CTYPES.items()}
+_LOG_CTYPES = tuple(f.ctype for f in DEFAULT_LAYOUT)
+
+
 def _log_value(rng: random.Random, ctype: str) -> int:
-    _, lo, hi = CTYPES[ctype]
-    return rng.choice((lo, hi, 0, -1 if lo else 1, 0x1A, 0x1A1A & hi, rng.randint(lo, hi)))
+    """An edge of the ctype's range (six in seven), or any value in it."""
+    edges = _LOG_EDGES[ctype]
+    pick = int(rng.random() * 7)
+    if pick < 6:
+        return edges[pick]
+    return edges[0] + int(rng.random() * (edges[1] - edges[0] + 1))
 
 
 def log_binary_record(rng: random.Random) -> bytes:
     """One binary record of the default layout: values at their ctype's edges, LEN as the
     layout says (or not), the CRC recomputed."""
-    payload = bytearray(_LOG_STRUCT.pack(*(_log_value(rng, f.ctype) for f in DEFAULT_LAYOUT)))
+    payload = bytearray(_LOG_STRUCT.pack(*(_log_value(rng, c) for c in _LOG_CTYPES)))
     if rng.random() < 0.05:
         payload = payload[:rng.randrange(len(payload))] if rng.random() < 0.5 \
             else payload + rng.randbytes(2)
@@ -291,9 +309,8 @@ def _log_crc_ok(data: bytes, result: Any) -> bool:
 
 def log_text_record(rng: random.Random) -> bytes:
     parts = []
-    for f in DEFAULT_LAYOUT:
-        v = _log_value(rng, f.ctype)
-        text = str(v)
+    for ctype in _LOG_CTYPES:
+        text = str(_log_value(rng, ctype))
         r = rng.random()
         if r < 0.03:
             text = "0" + text
@@ -388,27 +405,37 @@ def _interval(units: int) -> bytes:
     return min(max(units, 0), 0x7FFF).to_bytes(2, "big")
 
 
+# A train is a few hundred intervals; building each from its width with `_interval` and
+# `randint` was four fifths of a PPM target's fuzzing time, so the common ones are looked up.
+_SEPARATOR = _interval(300 * _US)
+_PULSE = tuple(_SEPARATOR + _interval((width - 300) * _US) for width in range(3001))
+_PPM_WIDTHS = (700, 701, 750, 751, 900, 901, 1000, 1500, 2000, 2199, 2200, 2249, 2250, 2299, 2300)
+_PPM_COUNTS = (7, 7, 7, 4, 5, 6, 8, 12, 13, 18, 19, 1, 0)
+
+
 def ppm_train(rng: random.Random) -> bytes:
     """PPM frames as `protocols.ppm.edges_from_bytes` reads them: a separator and a channel's
     high time per channel, a sync gap; channel counts, widths and gaps at the three decoders'
     edges (700/750/900 us, 2200/2250/2300 us, 2700/3000 us sync), and glitches (a lost edge,
     time stepping back, a zero-width pulse, a runt)."""
     out = bytearray()
-    widths = (700, 701, 750, 751, 900, 901, 1000, 1500, 2000, 2199, 2200, 2249, 2250, 2299, 2300)
-    counts = (7, 7, 7, 4, 5, 6, 8, 12, 13, 18, 19, 1, 0)
-    steady = rng.choice(counts) if rng.random() < 0.7 else -1  # one count throughout
+    random_ = rng.random
+    pulse = _PULSE
+    steady = rng.choice(_PPM_COUNTS) if random_() < 0.7 else -1  # one count throughout
     # enough frames now and then for Betaflight's count lock (27 frames of one count)
-    long_train = steady >= 0 and rng.random() < 0.4
+    long_train = steady >= 0 and random_() < 0.4
+    edge_share = 0.03 if steady >= 0 else 0.5
     for _ in range(30 if long_train else rng.choice((2, 3, 5, 8))):
-        channels = steady if steady >= 0 else rng.choice(counts)
+        channels = steady if steady >= 0 else rng.choice(_PPM_COUNTS)
         for _c in range(channels):
-            edge = rng.random() < (0.03 if steady >= 0 else 0.5)
-            width = rng.choice(widths) if edge else rng.randint(800, 2100)
-            out += _interval(300 * _US) + _interval((width - 300) * _US)
-        clean_gap = steady >= 0 and rng.random() < 0.95
+            if random_() < edge_share:
+                out += pulse[_PPM_WIDTHS[int(random_() * len(_PPM_WIDTHS))]]
+            else:
+                out += pulse[800 + int(random_() * 1301)]  # 800..2100 us
+        clean_gap = steady >= 0 and random_() < 0.95
         gap = rng.choice((3001, 5000, 6000) if clean_gap else (2700, 2701, 3000, 2699, 5000))
-        out += _interval(300 * _US) + _interval((gap - 300) * _US)
-        r = rng.random() * (8 if steady >= 0 else 1)  # a steady train is mostly clean
+        out += pulse[gap] if gap < len(pulse) else _SEPARATOR + _interval((gap - 300) * _US)
+        r = random_() * (8 if steady >= 0 else 1)  # a steady train is mostly clean
         if r < 0.08:
             out += (0x8000 | rng.randrange(0x7FFF)).to_bytes(2, "big")  # a lost edge
         elif r < 0.12:

@@ -126,3 +126,80 @@ def test_coverage_run_reports_each_decoder_module(tmp_path):
             if line.startswith("protocols/")}
     assert set(rows) == set(DECODER_MODULES)
     assert all(float(line.split()[-2]) > 0 for line in rows.values())
+
+
+# -- the long run: processes, state file, resume (tools/fuzz_state.py) ----------------------
+
+def _table(stats):
+    from dataclasses import asdict
+
+    return {name: asdict(s) for name, s in stats.items()}
+
+
+def test_two_processes_and_a_resumed_run_give_each_target_the_same_inputs(tmp_path):
+    names = ["vn100.parse_binary", "logrecord.card", "ppm.betaflight", "openlog.escape"]
+    targets = {n: fuzz_codecs.all_targets()[n] for n in names}
+    one = fuzz_codecs.run_mutational(targets, float("inf"), seed=3, max_inputs=400)
+    two = fuzz_codecs.run_mutational(targets, float("inf"), seed=3, max_inputs=400, jobs=2)
+    assert _table(one) == _table(two)
+    # stopped at 150 inputs a target and saved, then resumed to 400 from the file
+    state = tmp_path / "state.json"
+    save = lambda runs: fuzz_codecs.save_runs(state, 3, "mixed", runs)  # noqa: E731
+    runs = fuzz_codecs.start_runs(names, 3, "mixed", state)
+    fuzz_codecs.fuzz_runs(runs, targets, float("inf"), "mixed", max_inputs=150, save=save)
+    resumed = fuzz_codecs.start_runs(names, 3, "mixed", state)
+    assert {n: r.stats.tried for n, r in resumed.items()} == dict.fromkeys(names, 150)
+    fuzz_codecs.fuzz_runs(resumed, targets, float("inf"), "mixed", max_inputs=400, jobs=2)
+    assert _table({n: r.stats for n, r in resumed.items()}) == _table(one)
+    # another seed's stream differs, so the comparison above could fail
+    other = fuzz_codecs.run_mutational(targets, float("inf"), seed=4, max_inputs=400)
+    assert _table(other) != _table(one)
+
+
+def _fuzz_cli(*args):
+    import subprocess
+    import sys
+
+    return subprocess.run([sys.executable, "-m", "tools.fuzz_codecs", *args],
+                          capture_output=True, text=True, timeout=120)
+
+
+def test_a_bad_state_file_is_one_line_and_exit_2(tmp_path):
+    state = tmp_path / "state.json"
+    state.write_text('{"kaylion_fuzz_state": 1, "seed": 1, "mode": "mix')  # cut short
+    out = _fuzz_cli("--inputs", "5", "--state", str(state))
+    assert out.returncode == 2 and out.stderr.count("\n") == 1 and "not JSON" in out.stderr
+    assert _fuzz_cli("--inputs", "5", "--state", str(tmp_path / "s2.json")).returncode == 0
+    out = _fuzz_cli("--inputs", "5", "--seed", "9", "--state", str(tmp_path / "s2.json"))
+    assert out.returncode == 2 and out.stderr.count("\n") == 1 and "seed 1" in out.stderr
+    out = _fuzz_cli("--inputs", "5", "--state", str(tmp_path / "no" / "such" / "s.json"))
+    assert out.returncode == 2 and out.stderr.count("\n") == 1 and "cannot write" in out.stderr
+    assert _fuzz_cli("--inputs", "5", "--jobs", "0").returncode == 2
+
+
+def test_ctrl_c_saves_the_state_and_the_run_resumes_from_it(tmp_path):
+    import json
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    state = tmp_path / "state.json"
+    proc = subprocess.Popen([sys.executable, "-m", "tools.fuzz_codecs", "--inputs", "10000000",
+                             "--jobs", "2", "--state", str(state)],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 60
+    while not state.exists() and time.monotonic() < deadline:  # saved once at the start
+        time.sleep(0.2)
+    time.sleep(3)
+    proc.send_signal(signal.SIGINT)
+    out, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130, err
+    assert f"resume with --state {state}" in err
+    saved = json.loads(state.read_text())["targets"]
+    tried = {n: t["stats"]["tried"] for n, t in saved.items()}
+    assert sum(tried.values()) > 0 and set(tried) == set(fuzz_codecs.all_targets())
+    assert f"{sum(tried.values())} inputs" in out  # the table printed is the state saved
+    resumed = _fuzz_cli("--seconds", "2", "--state", str(state))
+    assert resumed.returncode == 0 and f"resumed from {state} at {sum(tried.values())}" \
+        in resumed.stdout
