@@ -2,7 +2,8 @@
 
 `budget_report(firmware, seconds)` runs the firmware model (firmware_model/flight_firmware.py,
 inputs already given) to `seconds` and reports, per task and per tick, cycles (mean, max)
-against the budget (F_CPU / loop rate), ISR load, the worst tick, overruns, UART bytes per
+against the budget (F_CPU / loop rate), ISR load, the worst tick (its work against the loop
+periods it had, `tick_periods`: the margin), overruns, UART bytes per
 second each way against capacity, the baud error and SRAM use; `fits` is false when any budget
 is exceeded, and `format_report` says which and by how much.
 
@@ -14,6 +15,7 @@ actual baud (back to back, so a stream longer than the line simply queues), and 
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from typing import Any
 
 from firmware_model.errors import FirmwareConfigError
@@ -111,6 +113,28 @@ def _stats(values: list[int]) -> dict[str, float]:
     return {"mean": sum(values) / len(values), "max": max(values)}
 
 
+def tick_periods(ticks: Sequence[Any], period_cycles: int, pacing: str,
+                 booted_cycle: int | None) -> list[int]:
+    """How many loop periods of cycles each tick's work had: 1, or, when the loop is paced by
+    the IMU, the whole periods since the tick before (at least 1).
+
+    An IMU-paced tick is charged the parse of every byte since the last tick, most of it done
+    in the gaps between the bytes, before the tick starts (firmware_model/flight_firmware.py).
+    After a packet the CRC rejected, the next good one ends about two periods after the last
+    tick, and its tick is charged the parse of both: up to 52,000 cycles at 1 % of IMU bytes
+    corrupted, against 40,000 in one period, spent over two without making any tick late or
+    long. Held to one period such a tick read as an overrun the firmware rightly did not count.
+    A timer-paced tick parses in the tick, and a period it misses is counted (`missed_ticks`)."""
+    if pacing == "timer":
+        return [1] * len(ticks)
+    out = []
+    prev = booted_cycle if booted_cycle is not None else ticks[0].start_cycle if ticks else 0
+    for t in ticks:
+        out.append(max(1, round((t.start_cycle - prev) / period_cycles)))
+        prev = t.start_cycle
+    return out
+
+
 def budget_report(firmware: FlightFirmware, seconds: float,
                   card: openlog.OpenLogConfig | None = None) -> dict[str, Any]:
     """Run `firmware` (inputs already given) for `seconds` and build the budget report.
@@ -125,7 +149,9 @@ def budget_report(firmware: FlightFirmware, seconds: float,
     per_task = {task: _stats([getattr(t, task) for t in ticks]) for task in TASKS}
     per_task["isr"] = _stats([t.isr for t in ticks])
     totals = [t.work_cycles + t.isr for t in ticks]
-    worst_i = max(range(len(totals)), key=totals.__getitem__) if totals else None
+    periods = tick_periods(ticks, budget, s.pacing, firmware.booted_cycle)
+    worst_i = max(range(len(totals)), key=lambda i: totals[i] / periods[i]) if totals else None
+    worst_share = totals[worst_i] / (budget * periods[worst_i]) if worst_i is not None else 0.0
     capacity = s.f_cpu_hz / setting.byte_cycles
     packet_bytes = firmware.imu_rx.packet_len if s.imu_format == "binary" else len(
         build_ascii("VNYMR", _YMR_VALUES))
@@ -138,10 +164,12 @@ def budget_report(firmware: FlightFirmware, seconds: float,
     sram = sram_usage(s, lg.max_record_len)
     loop_max = max(totals) if totals else 0
     problems = []
-    if loop_max > budget or firmware.overruns:
+    if worst_share > 1 or firmware.overruns:
+        w_budget = budget * periods[worst_i] if worst_i is not None else budget
         problems.append(
-            f"loop: worst tick {loop_max} cycles against a budget of {budget} "
-            f"({100 * (loop_max - budget) / budget:+.1f} %), {firmware.overruns} overruns")
+            f"loop: worst tick {totals[worst_i] if worst_i is not None else 0} cycles against "
+            f"a budget of {w_budget} ({100 * (worst_share - 1):+.1f} %), "
+            f"{firmware.overruns} overruns")
     if rx_demand > capacity:
         problems.append(
             f"uart rx: the IMU stream needs {rx_demand:.0f} B/s, the line carries {capacity:.0f} "
@@ -165,6 +193,7 @@ def budget_report(firmware: FlightFirmware, seconds: float,
             "cycles_budget": budget,
             "cycles_mean": sum(totals) / len(totals) if totals else 0.0,
             "cycles_max": loop_max,
+            "margin_pct": 100 * (1 - worst_share),
             "overruns": firmware.overruns,
             "late_ticks": firmware.ticks_late,
             "missed_ticks": firmware.missed_ticks,
@@ -173,7 +202,8 @@ def budget_report(firmware: FlightFirmware, seconds: float,
             "per_task": per_task,
             "worst_tick": None if worst_i is None else {
                 "index": worst_i, "t_ms": firmware.cycles_to_ns(ticks[worst_i].start_cycle) / 1e6,
-                "cycles": totals[worst_i]},
+                "cycles": totals[worst_i], "periods": periods[worst_i],
+                "budget_cycles": budget * periods[worst_i]},
             "cpu_load_pct": 100 * (sum(t.work_cycles for t in ticks) + ic.isr_cycles) / elapsed
             if elapsed else 0.0,
         },
@@ -223,13 +253,18 @@ def binary_budget_report(cpu: Any, seconds: float) -> dict[str, Any]:
     per_task["isr"] = _stats([t.isr for t in ticks])
     totals = [t.work_cycles + t.isr for t in ticks]
     loop_max = max(totals) if totals else 0
+    periods = tick_periods(ticks, budget, s.pacing, None)
+    worst_i = max(range(len(totals)), key=lambda i: totals[i] / periods[i]) if totals else None
+    worst_share = totals[worst_i] / (budget * periods[worst_i]) if worst_i is not None else 0.0
     elapsed = cpu.now
     c = cpu.counters
     image = getattr(cpu, "image", None)
     problems = []
-    if loop_max > budget or cpu.overruns:
-        problems.append(f"loop: worst tick {loop_max} cycles against a budget of {budget} "
-                        f"({100 * (loop_max - budget) / budget:+.1f} %), {cpu.overruns} overruns")
+    if worst_share > 1 or cpu.overruns:
+        w_budget = budget * periods[worst_i] if worst_i is not None else budget
+        problems.append(f"loop: worst tick {totals[worst_i] if worst_i is not None else 0} "
+                        f"cycles against a budget of {w_budget} "
+                        f"({100 * (worst_share - 1):+.1f} %), {cpu.overruns} overruns")
     sram_used = (image.sram_static_bytes if image else 0) + final["stack_bytes"]
     if sram_used > 2048:
         problems.append(f"sram: {sram_used} B used of 2048 B")
@@ -241,6 +276,7 @@ def binary_budget_report(cpu: Any, seconds: float) -> dict[str, Any]:
             "cycles_budget": budget,
             "cycles_mean": sum(totals) / len(totals) if totals else 0.0,
             "cycles_max": loop_max,
+            "margin_pct": 100 * (1 - worst_share),
             "overruns": cpu.overruns,
             "missed_ticks": final["missed_ticks"],
             "ticks": len(ticks),
@@ -279,7 +315,9 @@ def format_report(report: dict[str, Any]) -> str:
         lines.append(f"  {task:8s} mean {st['mean']:8.0f}  max {st['max']:6d}")
     if loop["worst_tick"]:
         w = loop["worst_tick"]
-        lines.append(f"  worst tick #{w['index']} at {w['t_ms']:.1f} ms: {w['cycles']} cycles")
+        of = "" if w["periods"] == 1 else f", {w['periods']} periods after the last tick"
+        lines.append(f"  worst tick #{w['index']} at {w['t_ms']:.1f} ms: {w['cycles']} cycles of "
+                     f"{w['budget_cycles']}{of} ({loop['margin_pct']:.1f} % margin)")
     lines.append(f"isr load: {report['isr']['load_pct']:.1f} %, cpu load {loop['cpu_load_pct']:.1f} %")
     lines.append(
         f"uart: {uart['baud_actual']:.0f} baud actual for {uart['baud_nominal']} "

@@ -257,7 +257,7 @@ def result_e() -> dict[str, Any]:
     loop, uart = budget["loop"], budget["uart"]
     return {"result": "e", "cycles_budget": loop["cycles_budget"],
             "cycles_mean": loop["cycles_mean"], "cycles_max": loop["cycles_max"],
-            "margin_pct": 100 * (1 - loop["cycles_max"] / loop["cycles_budget"]),
+            "margin_pct": loop["margin_pct"],
             "overruns": loop["overruns"], "rx_load_pct": 100 * uart["rx_bytes_per_s"]
             / uart["capacity_bytes_per_s"], "tx_load_pct": 100 * uart["tx_bytes_per_s"]
             / uart["capacity_bytes_per_s"], "fits": budget["fits"]}

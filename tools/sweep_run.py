@@ -99,7 +99,6 @@ def fly_task(task: FlightTask) -> dict[str, Any]:
     tilt = np.degrees(np.maximum(np.abs(tr["phi"]), np.abs(tr["theta"])))
     settling = disturbance_settling(result)
     loop = report["loop"]
-    worst = loop["worst_tick"]["cycles"] if loop["worst_tick"] else 0
     fl = report["flight"]
     return {
         "index": task.index,
@@ -110,7 +109,7 @@ def fly_task(task: FlightTask) -> dict[str, Any]:
         "height_error_m": _height_error(result),
         "records_lost": int(report["log_records_dropped"] + fl["card_missing_records"]),
         "overruns": int(loop["overruns"]),
-        "budget_margin_pct": 100.0 * (1.0 - worst / loop["cycles_budget"]),
+        "budget_margin_pct": float(loop["margin_pct"]),
         "airborne_s": float(fl["airborne_s"]),
         "simulated_s": seconds,
         "card_sha256": card_digest(result.card),

@@ -76,3 +76,35 @@ def test_bad_flags_one_line_exit_2(argv, capsys):
     assert main(["budget", *argv]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and err.startswith("kaylion: error:")
+
+
+def test_a_tick_after_a_lost_packet_has_two_periods_of_cycles():
+    from types import SimpleNamespace
+
+    from tools.budget import tick_periods
+
+    ticks = [SimpleNamespace(start_cycle=c) for c in (1000, 41000, 121500, 161000, 161500)]
+    assert tick_periods(ticks, 40_000, "imu", 0) == [1, 1, 2, 1, 1]
+    assert tick_periods(ticks, 40_000, "timer", 0) == [1] * 5  # a timer tick has its period
+
+
+def test_imu_corruption_is_not_an_uncounted_overrun():
+    """At 1 % of IMU bytes bit-flipped, a tick after a packet the CRC rejected is charged the
+    parse of two packets' bytes: more than one period's cycles, spent over two. The firmware
+    counts no overrun; the budget holds that tick to its two periods and agrees."""
+    import dataclasses
+
+    from tools.flight import Flight
+    from tools.report import flight_report
+    from tools.scenario import load_scenario
+
+    sc = load_scenario("imu_corruption")
+    sc = dataclasses.replace(sc, duration_s=12.0, faults=tuple(
+        dataclasses.replace(f, rate=0.01) if f.kind == "imu_corruption" else f
+        for f in sc.faults))
+    result = Flight(sc).run()
+    report = flight_report(result, 12.0)
+    loop = report["loop"]
+    assert loop["cycles_max"] > loop["cycles_budget"]  # one tick's work is over one period
+    assert loop["overruns"] == 0 and loop["late_ticks"] <= 1  # the boot's backlog tick
+    assert 10 < loop["margin_pct"] < 20 and report["fits"], report["problems"]
