@@ -8,6 +8,8 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import os
+import select
 import sys
 
 # The subcommand modules, in the order `kaylion --help` lists them.
@@ -60,6 +62,23 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def stdout_reader_left() -> bool:
+    """Whether stdout is a pipe whose reader has gone (`kaylion ... | head`): then the
+    command's output was cut short on purpose, not by an error of ours, and a broken pipe on a
+    serial port or socket still is one. stdout is pointed at /dev/null, so that Python's
+    final flush does not fail again."""
+    try:
+        fd = sys.stdout.fileno()
+        poll = select.poll()
+        poll.register(fd, select.POLLOUT)
+        gone = any(ev & select.POLLERR for _fd, ev in poll.poll(0))
+    except (OSError, ValueError, AttributeError):  # no real stdout (a test's capture)
+        return False
+    if gone:
+        os.dup2(os.open(os.devnull, os.O_WRONLY), fd)
+    return gone
+
+
 def error_line(err: BaseException) -> str:
     """The message of a user error, on one line; an OSError as "FILE: reason"."""
     if isinstance(err, OSError) and err.filename is not None and err.strerror:
@@ -76,7 +95,14 @@ def main(argv: list[str] | None = None) -> int:
         errors = user_errors()
         args = build_parser().parse_args(argv)
         try:
-            return int(args.func(args) or 0)
+            code = int(args.func(args) or 0)
+            sys.stdout.flush()  # a reader that left shows here, not in Python's exit
+            return code
+        except BrokenPipeError as err:
+            if not stdout_reader_left():
+                print(f"kaylion: error: {error_line(err)}", file=sys.stderr)
+                return EXIT_USER_ERROR
+            return 0
         except errors as err:
             print(f"kaylion: error: {error_line(err)}", file=sys.stderr)
             return EXIT_USER_ERROR

@@ -443,4 +443,13 @@ def run_coverage(argv: list[str]) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    try:
+        code = main()
+        sys.stdout.flush()
+    except BrokenPipeError:  # `... --list | head -1`
+        from tools.cli import stdout_reader_left
+
+        if not stdout_reader_left():
+            raise
+        code = 0
+    sys.exit(code)

@@ -12,7 +12,6 @@ from __future__ import annotations
 import argparse
 import io
 import json
-import os
 import sys
 from collections.abc import Sequence
 from pathlib import Path
@@ -45,14 +44,8 @@ def cmd_decode(args: argparse.Namespace) -> int:
     if args.csv is None:
         buffer = io.StringIO()
         rows = write_decoded_csv(card, buffer)
-        try:
-            sys.stdout.write(buffer.getvalue())
-            sys.stdout.flush()
-        except BrokenPipeError:
-            # `kaylion log decode ... | head`: the reader left; not an error of ours
-            devnull = os.open(os.devnull, os.O_WRONLY)
-            os.dup2(devnull, sys.stdout.fileno())
-            return 0
+        sys.stdout.write(buffer.getvalue())  # a reader that leaves: tools/cli.py
+        sys.stdout.flush()
     else:
         try:
             with open(args.csv, "w", encoding="utf-8", newline="") as fh:

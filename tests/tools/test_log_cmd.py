@@ -372,3 +372,27 @@ def test_a_file_is_not_a_folder(tmp_path, capsys):
 def test_load_card_raises_the_tool_error(tmp_path):
     with pytest.raises(LogToolError, match="no such folder"):
         load_card(tmp_path / "missing")
+
+
+def test_a_reader_that_leaves_is_not_an_error(tmp_path):
+    """`kaylion log decode DIR | head -1`: the reader leaves and the pipe breaks under the CSV;
+    exit 0, and nothing on stderr but the summary (no "Broken pipe" error line, no traceback).
+    The read end is closed before the command starts, so the first write breaks for certain."""
+    import os
+    import subprocess
+
+    sd = tmp_path / "sd"
+    sd.mkdir()
+    log = format_header(DEFAULT_LAYOUT, "bin") + b"".join(
+        encode_binary(DEFAULT_LAYOUT, values(seq)) for seq in range(200))
+    (sd / "LOG00001.TXT").write_bytes(log)
+    read_end, write_end = os.pipe()
+    os.close(read_end)
+    try:
+        proc = subprocess.run([sys.executable, "-m", "tools.cli", "log", "decode", str(tmp_path)],
+                              stdout=write_end, stderr=subprocess.PIPE, timeout=60)
+    finally:
+        os.close(write_end)
+    err = proc.stderr.decode()
+    assert proc.returncode == 0, err
+    assert "Traceback" not in err and "error" not in err and "Broken pipe" not in err, err
