@@ -26,9 +26,7 @@ setup()'s GTCCR write), which is the model's time zero; crt0 and setup() run bef
 from __future__ import annotations
 
 import bisect
-import signal
 import struct
-import threading
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -250,22 +248,11 @@ class SimavrFlightCpu:
         num, den = self._num, self._den
         end = cycle_at(t_ns, num, den)
         started = time.perf_counter()
-        # Ctrl-C waits for the round trip to end: a reply left half read would put the pipe
-        # out of step. Python runs a signal's handler between bytecodes with whichever handler
-        # is set then, so one that only notes it, set for the window, defers it to the end.
-        held: list[int] = []
-        before = (signal.getsignal(signal.SIGINT)
-                  if threading.current_thread() is threading.main_thread() else None)
-        if before is not None:
-            signal.signal(signal.SIGINT, lambda signum, _f: held.append(signum))
         try:
-            self._window(end)
+            with self._pipe.round_trip():  # Ctrl-C waits for the reply (RunnerPipe)
+                self._window(end)
         finally:
-            if before is not None:
-                signal.signal(signal.SIGINT, before)
-        self.wall_s += time.perf_counter() - started
-        if held:
-            raise KeyboardInterrupt
+            self.wall_s += time.perf_counter() - started
         # the TX bytes whose stop bits end by t_ns (firmware_model/usart.py take_tx)
         k = len(self._tx_t)
         while k and self._tx_t[k - 1] > t_ns:

@@ -93,7 +93,16 @@ class SimavrEsc:
         self._t_ns = t_ns
         num, den = self._num, self._den
         started = time.perf_counter()
-        self._pipe.send(b"U" + _U64.pack(cycle_at(t_ns, num, den)))
+        try:
+            with self._pipe.round_trip():  # Ctrl-C waits for the reply (RunnerPipe)
+                self._window(cycle_at(t_ns, num, den))
+        finally:
+            self.wall_s += time.perf_counter() - started
+
+    def _window(self, end: int) -> None:
+        """One round trip: run the chip to cycle `end`; take the gate's duty changes."""
+        num, den = self._num, self._den
+        self._pipe.send(b"U" + _U64.pack(end))
         self._pipe.expect(b"U")
         self.now = _U64.unpack(self._pipe.read(8))[0]
         n, = struct.unpack("<I", self._pipe.read(4))
@@ -102,7 +111,6 @@ class SimavrEsc:
             self.ocr0a = value
         self.isr_cycles, self.instructions = struct.unpack("<QQ", self._pipe.read(16))
         self.windows += 1
-        self.wall_s += time.perf_counter() - started
 
     def take_duty_events(self) -> list[tuple[int, int]]:
         """Drain the (t_ns, duty) changes recorded so far."""

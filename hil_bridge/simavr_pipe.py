@@ -9,7 +9,11 @@ not the runner mid-window.
 
 from __future__ import annotations
 
+import contextlib
+import signal
 import subprocess
+import threading
+from collections.abc import Iterator
 from pathlib import Path
 
 __all__ = ["RunnerPipe"]
@@ -48,6 +52,26 @@ class RunnerPipe:
         if len(data) != n:
             raise self.error(self._died("read"))
         return data
+
+    @contextlib.contextmanager
+    def round_trip(self) -> Iterator[None]:
+        """A command and its whole reply, with Ctrl-C held to the end, then raised as
+        KeyboardInterrupt: a reply left half read would put the pipe out of step for the
+        close, and for a caller that goes on. Python runs a signal's handler between bytecodes
+        with whichever handler is set then, so one that only notes the signal, set for the
+        round trip, defers it (the main thread only: others get no signals)."""
+        held: list[int] = []
+        before = (signal.getsignal(signal.SIGINT)
+                  if threading.current_thread() is threading.main_thread() else None)
+        if before is not None:
+            signal.signal(signal.SIGINT, lambda signum, _frame: held.append(signum))
+        try:
+            yield
+        finally:
+            if before is not None:
+                signal.signal(signal.SIGINT, before)
+        if held:
+            raise KeyboardInterrupt
 
     def expect(self, tag: bytes) -> None:
         got = self.read(1)

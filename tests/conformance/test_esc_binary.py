@@ -150,3 +150,33 @@ def test_the_escs_on_simavr_fly_hover(tmp_path: Path) -> None:
     diff = truth_difference(model, binary)
     for k, tol in CLOSED_LOOP_TOLERANCE.items():
         assert diff[k] < tol, (k, diff)
+
+
+def test_ctrl_c_in_a_window_waits_for_the_reply(avr_build_dir: Path) -> None:
+    """A Ctrl-C while an ESC's round trip is under way is raised once the reply is read, and
+    the ESC goes on in step (hil_bridge/simavr_pipe.py `round_trip`)."""
+    import signal
+
+    from tools.avr.board import simavr_escs
+
+    (esc,) = simavr_escs([ESC_HZ], avr_build_dir)
+    try:
+        pipe = esc._pipe
+        real_read = pipe.read
+        pressed = []
+
+        def read_with_ctrl_c(n: int) -> bytes:
+            if not pressed:
+                pressed.append(True)
+                signal.raise_signal(signal.SIGINT)  # between the command and its reply
+            return real_read(n)
+
+        pipe.read = read_with_ctrl_c
+        with pytest.raises(KeyboardInterrupt):
+            esc.advance(STEP_NS)
+        assert esc.windows == 1  # the window's reply was read whole
+        pipe.read = real_read
+        esc.advance(2 * STEP_NS)
+        assert esc.windows == 2 and esc.now >= 2 * STEP_NS * ESC_HZ // 10**9 - 1
+    finally:
+        esc.close()
