@@ -20,6 +20,7 @@ from hil_bridge.trace import Signal
 __all__ = ["write_vcd", "VcdStats", "TOP_SCOPE"]
 
 TOP_SCOPE = "kaylion"
+_SLICE_NS = 100_000_000  # the span of changes write_vcd merges at once
 
 
 @dataclass(frozen=True)
@@ -35,14 +36,30 @@ def write_vcd(out: TextIO, signals: list[Signal], start_ns: int, end_ns: int,
                        init_timestamp=start_ns)
     variables = [writer.register_var(f"{TOP_SCOPE}.{s.scope}", s.name, "wire", size=1,
                                      init=s.initial) for s in signals]
-    times = np.concatenate([s.times for s in signals] or [np.zeros(0, np.int64)])
-    levels = np.concatenate([s.levels for s in signals] or [np.zeros(0, np.uint8)])
-    which = np.concatenate([np.full(len(s.times), i, np.int32) for i, s in enumerate(signals)]
-                           or [np.zeros(0, np.int32)])
-    order = np.argsort(times, kind="stable")
+    # A slice of time at a time, each signal's changes in it merged by a stable sort (so
+    # changes at one instant keep the signals' order): the whole flight merged at once, its
+    # changes then as Python ints, took 550 MB for a 30 s hover against 20 bytes a change.
     change = writer.change
-    for t, i, level in zip(times[order].tolist(), which[order].tolist(),
-                           levels[order].tolist(), strict=True):
-        change(variables[i], t, level)
+    total = sum(len(s.times) for s in signals)
+    last = max((int(s.times[-1]) for s in signals if len(s.times)), default=start_ns)
+    lo = [0] * len(signals)
+    t0 = start_ns
+    while t0 <= last:
+        t1 = t0 + _SLICE_NS
+        times, levels, which = [], [], []
+        for i, s in enumerate(signals):
+            hi = int(np.searchsorted(s.times, t1, side="left"))
+            if hi > lo[i]:
+                times.append(s.times[lo[i]:hi])
+                levels.append(s.levels[lo[i]:hi])
+                which.append(np.full(hi - lo[i], i, np.int32))
+                lo[i] = hi
+        if times:
+            t, lv, w = np.concatenate(times), np.concatenate(levels), np.concatenate(which)
+            order = np.argsort(t, kind="stable")
+            for when, i, level in zip(t[order].tolist(), w[order].tolist(),
+                                      lv[order].tolist(), strict=True):
+                change(variables[i], when, level)
+        t0 = t1
     writer.close(end_ns)
-    return VcdStats(len(signals), len(times))
+    return VcdStats(len(signals), total)
