@@ -137,3 +137,32 @@ def test_a_run_cut_short_before_the_window_leaves_no_trace(tmp_path):
     info = trace.finish(2_000_000_000)
     assert not (tmp_path / "t.vcd").exists()
     assert "ended at 2.000 s, before the window's start (5.000 s): nothing traced" in info.line()
+
+
+def test_the_vcd_keeps_time_order_across_its_merge_slices():
+    """write_vcd merges 100 ms at a time (hil_bridge/vcd.py): changes on a slice's edge, at one
+    instant on two signals, and in slices with nothing, come out in time order, the signals'
+    order at one instant, each once."""
+    from vcd.reader import TokenKind, tokenize
+
+    from hil_bridge.trace import Signal
+
+    edge = 100_000_000
+    a_t = np.array([5, edge - 1, edge, 3 * edge + 7, 5 * edge], np.int64)
+    b_t = np.array([edge, 2 * edge - 1, 5 * edge], np.int64)
+    sigs = [Signal("x", "a", 0, a_t, np.array([1, 0, 1, 0, 1], np.uint8)),
+            Signal("x", "b", 1, b_t, np.array([0, 1, 0], np.uint8))]
+    out = io.StringIO()
+    stats = write_vcd(out, sigs, 0, 6 * edge)
+    assert stats.changes == 8
+    ids, seen, now = {}, [], None
+    for tok in tokenize(io.BytesIO(out.getvalue().encode())):
+        if tok.kind is TokenKind.VAR:
+            ids[tok.data.id_code] = tok.data.reference
+        elif tok.kind is TokenKind.CHANGE_TIME:
+            now = tok.data
+        elif tok.kind is TokenKind.CHANGE_SCALAR and now is not None and now > 0:
+            seen.append((now, ids[tok.data.id_code], int(tok.data.value)))
+    assert seen == [(5, "a", 1), (edge - 1, "a", 0), (edge, "a", 1), (edge, "b", 0),
+                    (2 * edge - 1, "b", 1), (3 * edge + 7, "a", 0), (5 * edge, "a", 1),
+                    (5 * edge, "b", 0)]
