@@ -5,8 +5,8 @@
     python -m tools.fuzz_codecs --inputs 10000000 --jobs 2 --state FILE --progress 600
     python -m tools.fuzz_codecs --engine atheris --target vn100.framer -- -max_total_time=60
 
-The default engine is a seeded mutational fuzzer. Each round picks a target and makes one
-input in one of two ways (`--mode mixed`, the default, takes the first two rounds in three):
+The default engine is a seeded mutational fuzzer. It makes each input of a target in one of
+two ways (`--mode mixed`, the default, takes the first for two inputs in three):
 - structure-aware (tools/fuzz_frames.py): a valid frame of the target's format with its fields
   mutated (masks, lengths, NaN, infinities, subnormals, edge integers, every register number,
   empty and overlong ASCII fields) and its CRC-16 or XOR recomputed, so the decoder's body
@@ -23,8 +23,10 @@ to something, the declared errors, and the undeclared ones; the exit code is 1 i
 failed.
 
 Each target has its own random stream and corpus (tools/fuzz_state.py), and the target with
-the fewest inputs so far goes next, so every target gets the same number of inputs, and the
-same inputs whatever `--jobs` (the number of worker processes) and wherever a run was stopped.
+the fewest inputs so far goes next (64 inputs at a time in one process; with `--jobs N`, N
+worker processes, a slice of up to 10 s each), so the targets' counts stay level and reach
+`--inputs` together, and a target's inputs are the same whatever `--jobs` and wherever a
+run was stopped.
 `--state FILE` is for a long run: the run is saved to FILE every minute, on Ctrl-C or SIGTERM
 (exit 130, after the slices in flight, at most 10 s, are done) and at the end, and a run
 given an existing FILE resumes from it, its inputs and figures continuing where they stopped.
