@@ -378,12 +378,16 @@ def main(argv: list[str] | None = None) -> int:
 
     try:
         runs = start_runs(sorted(targets), args.seed, args.mode, args.state)
+        # the targets not fuzzed this time keep their saved runs (a --target run on a long
+        # run's state must not drop the others)
+        others = {name: run for name, run in load_runs(args.state, args.seed, args.mode).items()
+                  if name not in runs} if args.state is not None and args.state.exists() else {}
     except StateFileError as err:
         print(f"kaylion fuzz: {err}", file=sys.stderr)
         return 2
     state = args.state
     save = None if state is None else (
-        lambda runs: save_runs(state, args.seed, args.mode, runs))
+        lambda runs: save_runs(state, args.seed, args.mode, {**others, **runs}))
     if save is not None:
         try:
             save(runs)  # an unwritable --state fails now, not after an hour

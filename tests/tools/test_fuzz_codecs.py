@@ -175,6 +175,15 @@ def test_a_bad_state_file_is_one_line_and_exit_2(tmp_path):
     out = _fuzz_cli("--inputs", "5", "--state", str(tmp_path / "no" / "such" / "s.json"))
     assert out.returncode == 2 and out.stderr.count("\n") == 1 and "cannot write" in out.stderr
     assert _fuzz_cli("--inputs", "5", "--jobs", "0").returncode == 2
+    # one target fuzzed on a state of all of them: the others' runs stay in the file
+    import json
+
+    assert _fuzz_cli("--inputs", "9", "--target", "ppm.multiwii", "--state",
+                     str(tmp_path / "s2.json")).returncode == 0
+    saved = json.loads((tmp_path / "s2.json").read_text())["targets"]
+    assert set(saved) == set(fuzz_codecs.all_targets())
+    assert {n: t["stats"]["tried"] for n, t in saved.items() if t["stats"]["tried"] != 5} \
+        == {"ppm.multiwii": 9}
 
 
 def test_ctrl_c_saves_the_state_and_the_run_resumes_from_it(tmp_path):
