@@ -61,7 +61,14 @@ import protocols.ppm as ppm
 import protocols.vn100 as vn100
 from protocols import ProtocolError
 from tools.fuzz_frames import SHAPES
-from tools.fuzz_state import StateFileError, TargetRun, TargetStats, load_runs, save_runs
+from tools.fuzz_state import (
+    StateFileError,
+    TargetRun,
+    TargetStats,
+    hold_state,
+    load_runs,
+    save_runs,
+)
 
 MODES = ("mixed", "structure", "garbage")
 
@@ -377,6 +384,8 @@ def main(argv: list[str] | None = None) -> int:
         print(flush=True)
 
     try:
+        if args.state is not None:
+            hold_state(args.state)
         runs = start_runs(sorted(targets), args.seed, args.mode, args.state)
         # the targets not fuzzed this time keep their saved runs (a --target run on a long
         # run's state must not drop the others)

@@ -11,6 +11,7 @@ a run killed while saving keeps the state before.
 from __future__ import annotations
 
 import base64
+import fcntl
 import json
 import os
 import random
@@ -18,7 +19,7 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
-__all__ = ["TargetStats", "TargetRun", "StateFileError", "save_runs", "load_runs"]
+__all__ = ["TargetStats", "TargetRun", "StateFileError", "save_runs", "load_runs", "hold_state"]
 
 STATE_VERSION = 1
 
@@ -73,6 +74,27 @@ class TargetRun:
 
 class StateFileError(Exception):
     """A fuzz state file cannot be resumed from; the message names the file and the reason."""
+
+
+_HELD: list[Any] = []  # the lock files this process holds, open until it exits
+
+
+def hold_state(path: Path) -> None:
+    """Lock `path` for this process (an flock on PATH.lock, released when it exits), so that
+    two runs on one state file cannot overwrite each other's progress; StateFileError if
+    another process holds it or the lock cannot be made."""
+    lock = path.with_name(path.name + ".lock")
+    try:
+        handle = open(lock, "a")  # noqa: SIM115 - held open for the process's life
+    except OSError as err:
+        raise StateFileError(f"cannot write --state {path}: {err}") from err
+    try:
+        fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError as err:
+        handle.close()
+        raise StateFileError(f"fuzz state {path} is in use by another run ({lock} is "
+                             "locked): wait for it, or give another --state") from err
+    _HELD.append(handle)
 
 
 def save_runs(path: Path, seed: int, mode: str, runs: dict[str, TargetRun]) -> None:

@@ -175,6 +175,13 @@ def test_a_bad_state_file_is_one_line_and_exit_2(tmp_path):
     out = _fuzz_cli("--inputs", "5", "--state", str(tmp_path / "no" / "such" / "s.json"))
     assert out.returncode == 2 and out.stderr.count("\n") == 1 and "cannot write" in out.stderr
     assert _fuzz_cli("--inputs", "5", "--jobs", "0").returncode == 2
+    # a state another run holds is refused, not shared
+    import fcntl
+
+    with open(tmp_path / "s2.json.lock", "a") as held:
+        fcntl.flock(held, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        out = _fuzz_cli("--inputs", "5", "--state", str(tmp_path / "s2.json"))
+    assert out.returncode == 2 and out.stderr.count("\n") == 1 and "in use" in out.stderr
     # one target fuzzed on a state of all of them: the others' runs stay in the file
     import json
 
