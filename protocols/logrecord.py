@@ -79,10 +79,11 @@ DEFAULT_LAYOUT: Layout = tuple(
 )
 
 
-# Layouts check_layout has passed, by identity and by value: a record decode checks its layout
-# every call, and the checks cost 100 us against a few for the decode itself (hashing a layout
-# costs 15 us, so the layout object a caller passes again is known by its id first).
-_VALID_LAYOUTS: set[Layout] = set()
+# Layouts check_layout has passed, by value and by identity: a record decode checks its layout
+# every call, and the checks cost 100 us against a few for the decode itself. Hashing a layout
+# costs 15 us, so check_layout returns the one tuple it keeps for each layout, and the layout a
+# caller (a framer) passes again is known by its id.
+_VALID_LAYOUTS: dict[Layout, Layout] = {}
 _VALID_BY_ID: dict[int, Layout] = {}
 
 
@@ -92,8 +93,9 @@ def check_layout(layout: Sequence[LogField], error: type[ProtocolError] = BuildE
     if _VALID_BY_ID.get(id(layout)) is layout:
         return layout
     try:
-        if layout in _VALID_LAYOUTS:
-            return layout
+        known = _VALID_LAYOUTS.get(layout)
+        if known is not None:
+            return known
     except TypeError:  # an unhashable entry: not a LogField, the checks below say so
         pass
     if not layout or layout[0] != LogField("seq", "u16", "1"):
@@ -118,7 +120,7 @@ def check_layout(layout: Sequence[LogField], error: type[ProtocolError] = BuildE
     if payload_size(layout) > 0xFF:
         raise error(f"payload of {payload_size(layout)} bytes does not fit the u8 LEN")
     if len(_VALID_LAYOUTS) < 256:
-        _VALID_LAYOUTS.add(layout)
+        _VALID_LAYOUTS[layout] = layout
         _VALID_BY_ID[id(layout)] = layout  # held here, so its id is not reused
     return layout
 
@@ -223,25 +225,35 @@ def encode_binary(layout: Sequence[LogField], values: Sequence[int] | Mapping[st
 def decode_binary(layout: Sequence[LogField], record: bytes) -> tuple[int, ...]:
     """Values of one complete binary record; FrameLengthError / ChecksumError / ProtocolError."""
     layout = check_layout(layout, ProtocolError)
-    size = binary_record_size(layout)
+    payload = _payload_struct(layout)
+    size = 5 + payload.size
     if len(record) != size:
         raise FrameLengthError(f"binary record is {size} bytes, got {len(record)}")
     if record[:2] != SYNC:
         raise ProtocolError("binary record does not start with A5 5A")
-    if record[2] != payload_size(layout):
-        raise FrameLengthError(f"LEN {record[2]} != layout payload {payload_size(layout)}")
+    if record[2] != payload.size:
+        raise FrameLengthError(f"LEN {record[2]} != layout payload {payload.size}")
     if crc16_xmodem(record[2:-2]) != int.from_bytes(record[-2:], "big"):  # CRC MSB first
         raise ChecksumError("log record CRC mismatch")
-    return _payload_struct(layout).unpack_from(record, 3)
+    return payload.unpack_from(record, 3)
 
 
-@functools.lru_cache(maxsize=64)
+_STRUCT_BY_ID: dict[int, struct.Struct] = {}  # of the layouts _VALID_BY_ID holds
+
+
 def _payload_struct(layout: Layout) -> struct.Struct:
     """The payload as one `struct.Struct`: the decoder's path, some 20 times faster than
     `record_struct`, which stays the encoder; tests/protocols/test_logrecord.py holds the two
-    to each other."""
+    to each other. Found by the layout's id when check_layout holds it (hashing it would cost
+    more than the decode)."""
+    known = _STRUCT_BY_ID.get(id(layout))
+    if known is not None and _VALID_BY_ID.get(id(layout)) is layout:
+        return known
     codes = {"u8": "B", "s8": "b", "u16": "H", "s16": "h", "u32": "I", "s32": "i"}
-    return struct.Struct("<" + "".join(codes[f.ctype] for f in layout))
+    made = struct.Struct("<" + "".join(codes[f.ctype] for f in layout))
+    if _VALID_BY_ID.get(id(layout)) is layout:
+        _STRUCT_BY_ID[id(layout)] = made
+    return made
 
 
 def decode_text(layout: Sequence[LogField], line: bytes) -> tuple[int, ...]:
