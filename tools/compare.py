@@ -30,7 +30,6 @@ from dataclasses import asdict, dataclass
 from typing import Any
 
 import numpy as np
-from scipy import signal
 
 from tools.card import LogToolError
 from tools.outcome import FrequencyResponse, bandwidth_hz, frequency_response
@@ -76,6 +75,8 @@ def _delay_s(y: np.ndarray, yhat: np.ndarray, dt: float) -> float | None:
     a, b = y - y.mean(), yhat - yhat.mean()
     if not (a.any() and b.any()):
         return None
+    from scipy import signal  # here, as in tools/outcome.py
+
     corr = signal.correlate(b, a, mode="full", method="fft")
     lags = signal.correlation_lags(len(b), len(a), mode="full")
     keep = np.abs(lags) * dt <= MAX_DELAY_S

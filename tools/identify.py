@@ -26,7 +26,6 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from scipy import optimize, stats
 
 from tools.card import LogToolError, read_numeric_csv
 
@@ -55,6 +54,8 @@ class Estimate:
 
 
 def _estimate(value: float, se: float, dof: int) -> Estimate:
+    from scipy import stats  # here: importing scipy.stats costs every kaylion command 1.6 s
+
     half = float(stats.t.ppf(0.5 + CONFIDENCE / 2, dof)) * se if dof > 0 else math.inf
     return Estimate(float(value), float(se), float(value - half), float(value + half))
 
@@ -201,6 +202,8 @@ def fit_motor(t_s: np.ndarray, delta: np.ndarray, omega_rad_s: np.ndarray,
         return motor_response(t, u, p[0], p[1], p[2], p[3]) - w
 
     lower = [0.0, -np.inf, 1e-6, -np.inf]
+    from scipy import optimize  # here, as stats above
+
     fit = optimize.least_squares(residuals, x0, bounds=(lower, np.inf), x_scale=scale,
                                  method="trf")
     if not fit.success:

@@ -22,7 +22,6 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
-from scipy import signal
 
 CRASH_TILT_DEG = 60.0
 CRASH_IMPACT_M_S = 1.5
@@ -106,6 +105,8 @@ def frequency_response(u: np.ndarray, y: np.ndarray, fs_hz: float,
     nper = min(nper, len(u))
     u = u - np.mean(u)
     y = y - np.mean(y)
+    from scipy import signal  # here: scipy.signal takes 1.7 s to import, every command paid it
+
     f, puu = signal.welch(u, fs=fs_hz, nperseg=nper)
     _, puy = signal.csd(u, y, fs=fs_hz, nperseg=nper)
     _, coh = signal.coherence(u, y, fs=fs_hz, nperseg=nper)
