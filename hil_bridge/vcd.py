@@ -40,6 +40,10 @@ def write_vcd(out: TextIO, signals: list[Signal], start_ns: int, end_ns: int,
     # changes at one instant keep the signals' order): the whole flight merged at once, its
     # changes then as Python ints, took 550 MB for a 30 s hover against 20 bytes a change.
     change = writer.change
+    # A signal whose changes are out of time order (a board behind a pty stamps bytes as they
+    # come, and one can be stamped before the last one's stop bit) is put in order first, as
+    # the merge of the whole flight at once did.
+    signals = [s if _in_order(s.times) else _sorted(s) for s in signals]
     total = sum(len(s.times) for s in signals)
     last = max((int(s.times[-1]) for s in signals if len(s.times)), default=start_ns)
     lo = [0] * len(signals)
@@ -63,3 +67,12 @@ def write_vcd(out: TextIO, signals: list[Signal], start_ns: int, end_ns: int,
         t0 = t1
     writer.close(end_ns)
     return VcdStats(len(signals), total)
+
+
+def _in_order(times: np.ndarray) -> bool:
+    return len(times) < 2 or bool(np.all(times[1:] >= times[:-1]))
+
+
+def _sorted(s: Signal) -> Signal:
+    order = np.argsort(s.times, kind="stable")
+    return Signal(s.scope, s.name, s.initial, s.times[order], s.levels[order])

@@ -166,3 +166,21 @@ def test_the_vcd_keeps_time_order_across_its_merge_slices():
     assert seen == [(5, "a", 1), (edge - 1, "a", 0), (edge, "a", 1), (edge, "b", 0),
                     (2 * edge - 1, "b", 1), (3 * edge + 7, "a", 0), (5 * edge, "a", 1),
                     (5 * edge, "b", 0)]
+
+
+def test_a_signal_out_of_time_order_is_written_in_order():
+    """A board behind a pty can stamp a byte before the last one's stop bit, so a UART
+    signal's changes may come out of order: write_vcd puts them in order (as a merge of the
+    whole flight did), across its merge slices."""
+    from vcd.reader import TokenKind, tokenize
+
+    from hil_bridge.trace import Signal
+
+    edge = 100_000_000
+    sig = Signal("x", "c", 1, np.array([2 * edge + 3, 10, edge + 5, 11], np.int64),
+                 np.array([1, 0, 0, 1], np.uint8))  # in time order: 0, 1, 0, 1
+    out = io.StringIO()
+    write_vcd(out, [sig], 0, 3 * edge)
+    times = [tok.data for tok in tokenize(io.BytesIO(out.getvalue().encode()))
+             if tok.kind is TokenKind.CHANGE_TIME]
+    assert [t for t in times if 0 < t < 3 * edge] == [10, 11, edge + 5, 2 * edge + 3]
