@@ -103,6 +103,10 @@ class Esc(Part):
         self.pwm = pwm
         self.gate = gate
         self.duty_events = 0
+        # An ESC that runs elsewhere (the binary on simavr, hil_bridge/simavr_esc.py) has its
+        # window posted here and its reply collected when the gate is read, so the four ESCs'
+        # runners run at once rather than in turn.
+        self._posting: Any = esc if hasattr(esc, "post") else None
 
     def ports(self) -> dict[str, Wire]:
         return {"pwm": self.pwm, "gate": self.gate}
@@ -110,6 +114,11 @@ class Esc(Part):
     def advance(self, t_ns: int, t_end_ns: int) -> None:
         esc = self.esc
         level, times = self.pwm.take()
+        posting = self._posting
+        if posting is not None:
+            posting.post(level, times, t_end_ns)
+            self.gate.pending = self._collect
+            return
         if times:
             esc.feed_pin(level, times, t_end_ns)
         else:
@@ -118,6 +127,20 @@ class Esc(Part):
             events = esc.take_duty_events()
             self.duty_events += len(events)
             self.gate.send_many(events)
+
+    def _collect(self) -> None:
+        esc = self.esc
+        self._posting.collect()
+        if esc.duty_events:
+            events = esc.take_duty_events()
+            self.duty_events += len(events)
+            self.gate.send_many(events)
+
+    def finish(self, t_ns: int) -> None:
+        gate = self.gate
+        if gate.pending is not None:  # a run stopped between an ESC's post and its read
+            gate.pending = None
+            self._collect()
 
 
 class OpenLog(Part):

@@ -57,6 +57,7 @@ class SimavrEsc:
         self.windows = 0
         self.wall_s = 0.0  # wall time in the runner's windows
         self._t_ns = 0
+        self._posted = False  # a window sent whose reply is not read yet (`post`)
         self._pipe.send(b"B")
         self._pipe.expect(b"B")
         self.origin_cycle = _U64.unpack(self._pipe.read(8))[0]
@@ -74,6 +75,30 @@ class SimavrEsc:
     def feed_pin(self, level0: int, times: list[int], until_ns: int) -> None:
         """The command pin at `level0` from times[0], changing level at each later time (ns,
         in order), then the clock on to `until_ns` (the model's `feed_pin`)."""
+        self.post(level0, times, until_ns)
+        self.collect()
+
+    def post(self, level0: int, times: list[int], until_ns: int) -> None:
+        """`feed_pin`'s window sent, its reply left for `collect`: the runner runs the window
+        while the caller goes on, the other ESCs' runners with it (hil_bridge/boards.py
+        `Esc`). The duty changes and `ocr0a` are the window's after `collect`."""
+        self.collect()
+        self._edges(level0, times)
+        self._start_window(until_ns)
+        self._pipe.flush()
+
+    def collect(self) -> None:
+        """The reply of the window `post` sent, if one is out (Ctrl-C waits for it whole)."""
+        if not self._posted:
+            return
+        started = time.perf_counter()
+        try:
+            with self._pipe.round_trip():
+                self._read_window()
+        finally:
+            self.wall_s += time.perf_counter() - started
+
+    def _edges(self, level0: int, times: list[int]) -> None:
         if level0 != 0 and level0 != 1:
             raise SimavrEscError(f"edge level must be 0 or 1, got {level0!r}")
         if times:
@@ -83,26 +108,25 @@ class SimavrEsc:
             body = b"".join(_EDGE.pack(cycle_at(t, num, den), (level0 + i) & 1)
                             for i, t in enumerate(times))
             self._pipe.send(b"E" + struct.pack("<I", len(times)) + body)
-        self.advance(until_ns)
 
     def advance(self, t_ns: int) -> None:
         """Run every cycle that starts before `t_ns`; the gate's duty changes into
         `duty_events`."""
+        self.collect()
+        self._start_window(t_ns)
+        self.collect()  # Ctrl-C waits for the reply (RunnerPipe.round_trip)
+
+    def _start_window(self, t_ns: int) -> None:
         if t_ns < self._t_ns:
             raise SimavrEscError(f"time went backwards: {t_ns} ns < {self._t_ns} ns")
         self._t_ns = t_ns
-        num, den = self._num, self._den
-        started = time.perf_counter()
-        try:
-            with self._pipe.round_trip():  # Ctrl-C waits for the reply (RunnerPipe)
-                self._window(cycle_at(t_ns, num, den))
-        finally:
-            self.wall_s += time.perf_counter() - started
+        self._pipe.send(b"U" + _U64.pack(cycle_at(t_ns, self._num, self._den)))
+        self._posted = True
 
-    def _window(self, end: int) -> None:
-        """One round trip: run the chip to cycle `end`; take the gate's duty changes."""
+    def _read_window(self) -> None:
+        """The reply to "U": the chip's cycle, the gate's duty changes, its counters."""
+        self._posted = False
         num, den = self._num, self._den
-        self._pipe.send(b"U" + _U64.pack(end))
         self._pipe.expect(b"U")
         self.now = _U64.unpack(self._pipe.read(8))[0]
         n, = struct.unpack("<I", self._pipe.read(4))

@@ -42,12 +42,16 @@ class RunnerPipe:
         except (BrokenPipeError, OSError) as err:
             raise self.error(self._died("write")) from err
 
-    def read(self, n: int) -> bytes:
-        """Exactly `n` bytes of reply, after whatever was sent before."""
+    def flush(self) -> None:
+        """Hand what was sent to the runner now, so it runs while the caller goes on."""
         try:
             self._in.flush()
         except (BrokenPipeError, OSError) as err:
             raise self.error(self._died("write")) from err
+
+    def read(self, n: int) -> bytes:
+        """Exactly `n` bytes of reply, after whatever was sent before."""
+        self.flush()
         data = self._out.read(n)
         if len(data) != n:
             raise self.error(self._died("read"))

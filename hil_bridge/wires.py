@@ -184,6 +184,9 @@ class ValueLine(Wire):
         self.fault: ValueFault | None = None
         self.taps: list[ValueTap] = []
         self._events: list[tuple[int, Any]] = []
+        # set by a source whose values for the step are still being made elsewhere (an ESC
+        # binary's runner, hil_bridge/boards.py `Esc`): called once, by the next `take`
+        self.pending: Callable[[], None] | None = None
 
     def send(self, t_ns: int, value: Any) -> None:
         """One value, taking effect at `t_ns`."""
@@ -205,6 +208,10 @@ class ValueLine(Wire):
 
     def take(self) -> list[tuple[int, Any]]:
         """Every event sent since the last take, in order."""
+        pending = self.pending
+        if pending is not None:
+            self.pending = None
+            pending()
         events = self._events
         if events:
             self._events = []

@@ -180,3 +180,25 @@ def test_ctrl_c_in_a_window_waits_for_the_reply(avr_build_dir: Path) -> None:
         assert esc.windows == 2 and esc.now >= 2 * STEP_NS * ESC_HZ // 10**9 - 1
     finally:
         esc.close()
+
+
+def test_the_four_runners_at_once_fly_as_in_turn(monkeypatch, avr_build_dir: Path) -> None:
+    """The loop posts each ESC binary's window and reads its reply when the gate is read
+    (hil_bridge/boards.py `Esc`), so the four runners run at once: the same flight, byte for
+    byte, as when each ESC's window is a round trip in turn."""
+    import dataclasses
+
+    import tools.avr.board as board
+    from tools.avr.esc_overlap_bench import InTurn
+    from tools.flight import Flight
+    from tools.scenario import load_scenario
+
+    scenario = dataclasses.replace(load_scenario("hover"), duration_s=5.0)
+    at_once = Flight(scenario, escs="simavr").run()
+    real = board.simavr_escs
+    monkeypatch.setattr(board, "simavr_escs",
+                        lambda clocks, build_dir=None: [InTurn(e) for e in real(clocks, build_dir)])
+    in_turn = Flight(scenario, escs="simavr").run()
+    assert at_once.card == in_turn.card
+    assert at_once.truth == in_turn.truth
+    assert min(row[at_once.truth_columns.index("z")] for row in at_once.truth) < -0.05  # flew
