@@ -135,6 +135,21 @@ def tick_periods(ticks: Sequence[Any], period_cycles: int, pacing: str,
     return out
 
 
+def _worst_tick(totals: list[int], periods: list[int], budget: int,
+                overruns: int) -> tuple[int | None, float, str | None]:
+    """The tick with the largest share of the cycles its periods had, that share, and the
+    loop's problem line when the share is over 1 or the firmware counted overruns."""
+    if not totals:
+        return None, 0.0, f"loop: {overruns} overruns" if overruns else None
+    worst = max(range(len(totals)), key=lambda i: totals[i] / periods[i])
+    have = budget * periods[worst]
+    share = totals[worst] / have
+    if share <= 1 and not overruns:
+        return worst, share, None
+    return worst, share, (f"loop: worst tick {totals[worst]} cycles against a budget of {have} "
+                          f"({100 * (share - 1):+.1f} %), {overruns} overruns")
+
+
 def budget_report(firmware: FlightFirmware, seconds: float,
                   card: openlog.OpenLogConfig | None = None) -> dict[str, Any]:
     """Run `firmware` (inputs already given) for `seconds` and build the budget report.
@@ -150,8 +165,7 @@ def budget_report(firmware: FlightFirmware, seconds: float,
     per_task["isr"] = _stats([t.isr for t in ticks])
     totals = [t.work_cycles + t.isr for t in ticks]
     periods = tick_periods(ticks, budget, s.pacing, firmware.booted_cycle)
-    worst_i = max(range(len(totals)), key=lambda i: totals[i] / periods[i]) if totals else None
-    worst_share = totals[worst_i] / (budget * periods[worst_i]) if worst_i is not None else 0.0
+    worst_i, worst_share, loop_problem = _worst_tick(totals, periods, budget, firmware.overruns)
     capacity = s.f_cpu_hz / setting.byte_cycles
     packet_bytes = firmware.imu_rx.packet_len if s.imu_format == "binary" else len(
         build_ascii("VNYMR", _YMR_VALUES))
@@ -164,12 +178,8 @@ def budget_report(firmware: FlightFirmware, seconds: float,
     sram = sram_usage(s, lg.max_record_len)
     loop_max = max(totals) if totals else 0
     problems = []
-    if worst_share > 1 or firmware.overruns:
-        w_budget = budget * periods[worst_i] if worst_i is not None else budget
-        problems.append(
-            f"loop: worst tick {totals[worst_i] if worst_i is not None else 0} cycles against "
-            f"a budget of {w_budget} ({100 * (worst_share - 1):+.1f} %), "
-            f"{firmware.overruns} overruns")
+    if loop_problem:
+        problems.append(loop_problem)
     if rx_demand > capacity:
         problems.append(
             f"uart rx: the IMU stream needs {rx_demand:.0f} B/s, the line carries {capacity:.0f} "
@@ -253,18 +263,14 @@ def binary_budget_report(cpu: Any, seconds: float) -> dict[str, Any]:
     per_task["isr"] = _stats([t.isr for t in ticks])
     totals = [t.work_cycles + t.isr for t in ticks]
     loop_max = max(totals) if totals else 0
-    periods = tick_periods(ticks, budget, s.pacing, None)
-    worst_i = max(range(len(totals)), key=lambda i: totals[i] / periods[i]) if totals else None
-    worst_share = totals[worst_i] / (budget * periods[worst_i]) if worst_i is not None else 0.0
+    _, worst_share, loop_problem = _worst_tick(
+        totals, tick_periods(ticks, budget, s.pacing, None), budget, cpu.overruns)
     elapsed = cpu.now
     c = cpu.counters
     image = getattr(cpu, "image", None)
     problems = []
-    if worst_share > 1 or cpu.overruns:
-        w_budget = budget * periods[worst_i] if worst_i is not None else budget
-        problems.append(f"loop: worst tick {totals[worst_i] if worst_i is not None else 0} "
-                        f"cycles against a budget of {w_budget} "
-                        f"({100 * (worst_share - 1):+.1f} %), {cpu.overruns} overruns")
+    if loop_problem:
+        problems.append(loop_problem)
     sram_used = (image.sram_static_bytes if image else 0) + final["stack_bytes"]
     if sram_used > 2048:
         problems.append(f"sram: {sram_used} B used of 2048 B")
