@@ -8,8 +8,9 @@ USART UDRE, Timer1 capture and (timer pacing) Timer1 compare ISRs preempt it. Th
 on (clock, peripherals, interrupt arbitration, the main program's time, its pins) is
 `firmware_model.atmega328p`; this module is what the firmware does on it.
 
-Task logic is evaluated when its tick starts, from the inputs the chip has at that moment (the
-RX ring, the last PPM frame); its hardware effects happen when its work segment ends: the OCR
+A tick first reads the firmware clock (its stamp, `fw_clock_read` cycles in, later when an ISR
+comes first). Tasks (2)-(6) are evaluated when its IMU task ends, from the inputs the chip has
+at that moment (the last PPM frame); their hardware effects happen when their work segment ends: the OCR
 writes at the end of the "pwm" segment (effective at the next PWM BOTTOM), the log record into
 the TX ring at the end of the "log" segment. A tick that runs long makes the next one late,
 exactly as on the chip (`ticks` records start, lateness and cycles per task).
@@ -20,7 +21,9 @@ Pacing (setting `pacing`):
   starts when a good packet completes. With no packet for `imu_watchdog_periods` loop periods a
   tick runs anyway, so the checks can cut the motors on IMU loss.
 - "timer": TIMER1_COMPA fires every loop period (OCR1A += period) and sets a flag; the tick
-  parses whatever the ring holds. A flag set again before the loop took it is a missed tick.
+  parses the ring until it finds it empty, the bytes that come during the parse included (a
+  run of kl_vn_task), and its PPM poll follows that parse. A flag set again before the loop
+  took it is a missed tick.
 
 Boot: the log header line is written with blocking Serial.print before the loop starts (the
 CPU waits for TX ring room), then the loop runs.
@@ -60,6 +63,9 @@ _END_WRITE_PWM: Final = 2
 _END_COMMIT_LOG: Final = 3
 _END_TICK: Final = 4
 _END_BOOT_DONE: Final = 5
+_END_CLOCK_READ: Final = 8  # the tick has read the firmware clock: its stamp, then its tasks
+_END_TIMER_PARSE: Final = 6  # the timer-paced IMU task's parse so far has run: read on or go on
+_END_TICK_BODY: Final = 7  # the timer-paced tick's tasks (2)-(6), after its IMU task
 
 # The loop's own code around the kernels, as the flight binary spends it (tools/avr_firmware/
 # flight_main.c on simavr; costs.toml fw_*, `python -m tools.avr.flight_conformance
@@ -225,6 +231,11 @@ class FlightFirmware(Atmega328p):
         self.missed_ticks = 0
         self._next_tick_late = 0  # the arguments of the pending _END_START_TICK
         self._next_tick_sample: ImuSample | None = None
+        # the tick's packet: the IMU-paced tick's, or the timer-paced parse's latest
+        self._tick_sample: ImuSample | None = None
+        self._tick_timer = False  # the tick in progress is timer-paced
+        self._in_imu_task = False  # and its IMU task is still parsing
+        self._stamp_deadline = False  # and is stamped with the watchdog's deadline
         self._boot_pending = self.logger.header
         self.booted_cycle: int | None = None
         self._last_tick_start = 0
@@ -243,6 +254,7 @@ class FlightFirmware(Atmega328p):
         # the tick in progress, from _start_tick to _end_tick (fields of its TickRecord)
         self._in_tick = False
         self._cur_start = 0
+        self._cur_stamp = 0
         self._cur_late = 0
         self._cur_imu = 0
         self._cur_ppm = 0
@@ -266,6 +278,16 @@ class FlightFirmware(Atmega328p):
         self.boot_cycles = 0
 
     @property
+    def unfinished_tick(self) -> tuple[int, bool] | None:
+        """A tick still running: (its start cycle, whether its IMU task is still parsing), or
+        None between ticks. One that has run for periods is stuck: a timer-paced IMU task
+        reads until the RX ring is empty, which it never is when the bytes come faster than
+        it parses them (a slow clock)."""
+        if not self._in_tick:
+            return None
+        return self._cur_start, self._in_imu_task
+
+    @property
     def capture_overwrites(self) -> int:
         """PPM captures lost: a second capture before the ISR read ICR1."""
         return self.timer1.capture_overwrites
@@ -283,6 +305,13 @@ class FlightFirmware(Atmega328p):
             self._next_tick_sample = None
         elif code == _END_BOOT_DONE:
             self._boot_done()
+        elif code == _END_CLOCK_READ:
+            self._clock_read()
+        elif code == _END_TIMER_PARSE:
+            self._timer_parse_on()
+        elif code == _END_TICK_BODY:
+            self._tick_body(self._cur_imu, self._cur_imu_bytes, self._tick_sample, 0)
+            self._tick_sample = None
 
     def _idle_step(self, limit: int) -> bool:
         """Idle main loop: decide the next script. False when `limit` is reached first."""
@@ -399,33 +428,87 @@ class FlightFirmware(Atmega328p):
     # ------------------------------------------------------------------------------ a tick
 
     def _start_tick(self, late: int, sample: ImuSample | None, timer: bool) -> None:
-        """Run the six tasks' logic for a tick starting now (`late` cycles after its trigger)
-        and queue their work segments."""
+        """Begin a tick now (`late` cycles after its trigger): it reads the firmware clock
+        first (_clock_read), then runs the six tasks' logic and queues their work."""
         start = self.now
         self._last_tick_start = start
-        # the firmware clock as the tick reads it, a few cycles into the tick (fw_clock_read);
+        self._cur_start = start
+        self._cur_late = late
+        if late:
+            self.ticks_late += 1
+        self._cur_isr_at_start = self.interrupts.isr_cycles
+        self._in_tick = True
+        self._tick_sample = sample
+        self._tick_timer = timer
         # a watchdog tick the loop waited for is stamped with its deadline
-        if sample is None and not timer and start == self._watchdog_deadline:
+        self._stamp_deadline = sample is None and not timer and start == self._watchdog_deadline
+        # the clock is read a few cycles into the tick (fw_clock_read), and an ISR that comes
+        # first delays the read: the stamp is the clock when that segment ends
+        self._script.append([self._clock_read_cycles, _END_CLOCK_READ])
+
+    def _clock_read(self) -> None:
+        """The tick's clock read: its stamp, then (1) the IMU task."""
+        if self._stamp_deadline:
             stamp = self._last_stamp + self._watchdog_ticks
         else:
-            stamp = (start + self._clock_read_cycles) // self._timer1_prescaler
+            stamp = self.now // self._timer1_prescaler
         self._last_stamp = stamp
-        now_ticks = stamp & _U32
-        isr_at_start = self.interrupts.isr_cycles
-
-        # (1) IMU
-        if timer:
+        self._cur_stamp = stamp & _U32
+        sample = self._tick_sample
+        if self._tick_timer:
+            # kl_vn_task reads the ring until it finds it empty, and bytes go on arriving while
+            # it parses: the tick's other tasks wait for the parse's end (_timer_parse_on)
             data, _times = self.usart.rx_take()
-            imu_cycles, samples, imu_bytes = self.imu_rx.feed(data)
+            cycles, samples, imu_bytes = self.imu_rx.feed(data)
+            self._tick_sample = samples[-1] if samples else None
+            self._cur_imu = cycles
+            self._cur_imu_bytes = imu_bytes
+            self._in_imu_task = True
+            self._script.append([cycles, _END_TIMER_PARSE])
+            return
+        self._tick_sample = None
+        self._tick_body(self._pending_imu_cycles, self._pending_imu_bytes, sample, -1)
+
+    def _timer_parse_on(self) -> None:
+        """The timer-paced IMU task has parsed what it read: the bytes that came meanwhile are
+        read on (one kl_vn_task run, so no second call's overhead); once the ring is empty,
+        the tick's other tasks follow the loop's own work."""
+        data, _times = self.usart.rx_take()
+        if data:
+            rx = self.imu_rx
+            cycles, samples, n = rx.feed(data)
+            cycles -= rx.feed_overhead
             if samples:
-                sample = samples[-1]
-        else:
-            imu_cycles = self._pending_imu_cycles
-            imu_bytes = self._pending_imu_bytes
+                self._tick_sample = samples[-1]
+            self._cur_imu += cycles
+            self._cur_imu_bytes += n
+            self._script.append([cycles, _END_TIMER_PARSE])
+            return
+        self._in_imu_task = False
+        loop = self._loop_cycles + (self._loop_imu_cycles if self._tick_sample is not None else 0)
+        self._cur_imu += loop
+        # the clock read's cycles, part of the loop's, have run
+        left = loop - self._clock_read_cycles
+        self._script.append([left if left > 0 else 0, _END_TICK_BODY])
+
+    def _tick_body(self, imu_cycles: int, imu_bytes: int, sample: ImuSample | None,
+                   imu_time: int) -> None:
+        """Tasks (2)-(6) of the tick `_start_tick` began, their logic run now, and their work
+        segments queued. `imu_cycles` is the IMU task's charge; `imu_time` what of it is still
+        to run (-1: the IMU-paced tick's loop overhead, its parse having run in the idle
+        loop)."""
+        start = self._cur_start
+        now_ticks = self._cur_stamp
+        late = self._cur_late
+        if imu_time < 0:
+            loop_cycles = self._loop_cycles + (self._loop_imu_cycles if sample is not None else 0)
+            imu_cycles += loop_cycles
+            # the clock read's cycles, part of the loop's, have run
+            imu_time = loop_cycles - self._clock_read_cycles
+            if imu_time < 0:
+                imu_time = 0
         self._pending_imu_cycles = 0
         self._pending_imu_bytes = 0
-        loop_cycles = self._loop_cycles + (self._loop_imu_cycles if sample is not None else 0)
-        imu_cycles += loop_cycles
         checks = self.checks
         if sample is not None:
             self.imu = sample
@@ -513,27 +596,18 @@ class FlightFirmware(Atmega328p):
             log_cycles += self._log_record_cycles
         else:
             log_cycles = self._log_check_cycles
-        self._in_tick = True
-        self._cur_start = start
-        self._cur_late = late
         self._cur_imu = imu_cycles
         self._cur_ppm = ppm_cycles
         self._cur_checks = checks_cycles
         self._cur_control = control_cycles
         self._cur_pwm = pwm_cycles
         self._cur_log = log_cycles
-        self._cur_isr_at_start = isr_at_start
         self._cur_new_imu = sample is not None
         self._cur_imu_bytes = imu_bytes
         self._cur_compare = compare
         self._cur_record = record
-        if late:
-            self.ticks_late += 1
         self.meter.charge_each(TASKS, [imu_cycles, ppm_cycles, checks_cycles, control_cycles,
                                        pwm_cycles, log_cycles])
-        # imu work of the imu-paced tick already ran in the idle loop; only the loop overhead
-        # and the timer-paced parse take time here
-        imu_time = imu_cycles if timer else loop_cycles
         script = self._script
         script.append([imu_time + ppm_cycles + checks_cycles + control_cycles, _END_NOTHING])
         script.append([pwm_cycles, _END_WRITE_PWM])  # this tick's _cur_compare

@@ -134,6 +134,10 @@ class PpmDecoder:
         self.pulses_invalid = 0
         self.captures = 0
         self.losses = 0
+        # each loss: (the poll's now_ticks, the Timer1 ticks since the frame before it). How
+        # far past loss_ticks tells whether the tick before sat on the limit
+        # (tools/avr/flight_conformance.py)
+        self.loss_log: list[tuple[int, int]] = []
 
     # ISR part ------------------------------------------------------------------------------
 
@@ -189,9 +193,11 @@ class PpmDecoder:
             return self.poll_new_frame_cycles
         if self.lost:
             return self.poll_idle_lost_cycles
-        if ((now_ticks - self.last_frame_ticks) & 0xFFFFFFFF) > self.loss_ticks:
+        elapsed = (now_ticks - self.last_frame_ticks) & 0xFFFFFFFF
+        if elapsed > self.loss_ticks:
             self.lost = True
             self.losses += 1
+            self.loss_log.append((now_ticks, elapsed))
             self.synced = False  # a long gap may have aliased over the 16-bit wrap
             self.have_last = False
             return self.poll_loss_cycles

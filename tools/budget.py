@@ -166,6 +166,14 @@ def budget_report(firmware: FlightFirmware, seconds: float,
     totals = [t.work_cycles + t.isr for t in ticks]
     periods = tick_periods(ticks, budget, s.pacing, firmware.booted_cycle)
     worst_i, worst_share, loop_problem = _worst_tick(totals, periods, budget, firmware.overruns)
+    stuck = firmware.unfinished_tick
+    if stuck is not None and firmware.now - stuck[0] > budget:
+        start, in_imu = stuck
+        why = (": its IMU task reads until the RX ring is empty, and the bytes come faster "
+               "than it parses them" if in_imu else "")
+        stuck_line = (f"loop: the tick begun at {firmware.cycles_to_ns(start) / 1e6:.1f} ms "
+                      f"had not ended {(firmware.now - start) // budget} periods later{why}")
+        loop_problem = stuck_line if loop_problem is None else f"{loop_problem}; {stuck_line}"
     capacity = s.f_cpu_hz / setting.byte_cycles
     packet_bytes = firmware.imu_rx.packet_len if s.imu_format == "binary" else len(
         build_ascii("VNYMR", _YMR_VALUES))

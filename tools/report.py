@@ -165,6 +165,10 @@ def summary_lines(result: FlightResult, budget: dict[str, Any], wall_s: float) -
                    f"{STATE_NAMES.get(fw.checks.state, fw.checks.state)}, "
                    f"imu good {fw.imu_rx.good} crc fail {fw.imu_rx.crc_failures}, "
                    f"ppm frames {fw.ppm.frames_ok} rejected {fw.ppm.frames_rejected}")
+        stuck = fw.unfinished_tick
+        if stuck is not None and fw.now - stuck[0] > fw.period_cycles:
+            fw_line += (f"; the tick begun at {fw.cycles_to_ns(stuck[0]) / 1e9:.2f} s never "
+                        "ended" + (" (its IMU task still parsing)" if stuck[1] else ""))
         log_sent, log_dropped = fw.logger.records, fw.logger.dropped
     lines = [
         f"scenario {result.scenario.name} ({result.scenario.description or 'no description'})",

@@ -9,6 +9,7 @@ binary against the model's flights (`python -m tools.avr.flight_conformance --cl
 
 from __future__ import annotations
 
+import dataclasses
 import statistics
 from pathlib import Path
 
@@ -38,11 +39,18 @@ pytestmark = pytest.mark.avr
 SCENARIO = Path(__file__).resolve().parents[1] / "data" / "conformance_faults.toml"
 
 
-@pytest.fixture(scope="module")
-def flown(avr_build_dir: Path) -> tuple[Comparison, object, object, FirmwareSettings]:
+@pytest.fixture(scope="module", params=["imu", "timer"])
+def flown(request: pytest.FixtureRequest,
+          avr_build_dir: Path) -> tuple[Comparison, object, object, FirmwareSettings]:
+    """The flight replayed with each pacing: a tick per IMU packet, or TIMER1_COMPA's (whose
+    IMU task parses on while bytes come, and whose PPM poll follows that parse)."""
     from tools.avr.board import simavr_flight_cpu
 
-    windows, settings = record_flight(load_scenario(str(SCENARIO)))
+    scenario = load_scenario(str(SCENARIO))
+    scenario = dataclasses.replace(scenario, firmware={**scenario.firmware,
+                                                       "pacing": request.param})
+    windows, settings = record_flight(scenario)
+    assert settings.pacing == request.param
     model = replay(FlightFirmware(settings), windows)
     cpu = simavr_flight_cpu(settings, avr_build_dir)
     binary = replay(cpu, windows)
@@ -91,17 +99,24 @@ def test_a_new_settings_key_reaches_the_c(monkeypatch: pytest.MonkeyPatch) -> No
 
 
 def test_the_tx_streams_are_byte_identical(flown: tuple) -> None:
-    c = flown[0]
+    c, _, _, s = flown
     assert c.unexplained == [], c.unexplained
     assert min(c.tx_bytes) > 40_000 and abs(c.tx_bytes[0] - c.tx_bytes[1]) <= 2
-    # the same bytes, but for a t_ms either side of a millisecond now and then (explained)
-    assert c.tx_identical_to_end and len(c.record_differences) <= 3, c.explained
+    # the same bytes, but for a t_ms either side of a millisecond now and then, and with the
+    # timer's pacing the PPM loss judged a tick apart at its limit (both explained)
+    assert len({d[0] for d in c.record_differences}) <= 3, c.explained
+    if s.pacing == "imu":
+        assert c.tx_identical_to_end and not c.losses_a_tick_apart
+    else:
+        assert len(c.losses_a_tick_apart) <= 1
+        assert all(d[1] == "t_ms" or d[0] in c.losses_a_tick_apart for d in c.record_differences)
 
 
 def test_the_motor_commands_are_identical(flown: tuple) -> None:
     c, model, binary, _ = flown
     for ha, hb in zip(model.motor_history, binary.motor_history, strict=True):
-        assert [v for _, v in ha] == [v for _, v in hb]
+        if not c.losses_a_tick_apart:
+            assert [v for _, v in ha] == [v for _, v in hb]
         assert len(ha) > 100  # the flight commanded the motors
     assert not any("motor" in d for d in c.unexplained)
 
@@ -118,7 +133,8 @@ def test_each_ticks_cycles_agree(flown: tuple) -> None:
     assert abs(b_sum - m_sum) / m_sum < 0.01
     for task in ("ppm", "control", "pwm", "log"):
         within = sum(1 for r in c.task_rel[task] if abs(r) <= CYCLE_TOLERANCE)
-        assert within == len(c.task_rel[task]), task
+        # a loss judged a tick apart: that tick's and the next one's PPM task differ
+        assert within >= len(c.task_rel[task]) - 2 * len(c.losses_a_tick_apart), task
 
 
 def test_the_faults_drive_both_into_the_same_state_at_the_same_record(flown: tuple) -> None:
@@ -127,7 +143,10 @@ def test_the_faults_drive_both_into_the_same_state_at_the_same_record(flown: tup
     c, model, binary, _ = flown
     for flag in ("armed", "failsafe", "ppm_lost", "imu_lost"):
         m, b = c.first_records[flag]
-        assert m is not None and m == b, (flag, m, b)
+        if flag in ("failsafe", "ppm_lost") and min(m, b) in c.losses_a_tick_apart:
+            assert abs(m - b) == 1, (flag, m, b)
+        else:
+            assert m is not None and m == b, (flag, m, b)
     assert c.first_records["failsafe"][0] < c.first_records["imu_lost"][0]
     for k, (m, b) in c.counters.items():
         if k == "imu_bytes_skipped":  # one byte the boot's end keeps or drops (README)

@@ -91,7 +91,7 @@ def test_imu_loss_cuts_the_motors():
 
 
 def test_tiny_f_cpu_overruns_and_makes_ticks_late():
-    s = settings(f_cpu_hz=1_000_000, pacing="timer")
+    s = settings(f_cpu_hz=3_000_000, pacing="timer")
     fw = FlightFirmware(s)
     imu(fw, 0, 1_000_000_000)
     ppm(fw, 0, 1_000_000_000, arm_then_hover)
@@ -99,6 +99,19 @@ def test_tiny_f_cpu_overruns_and_makes_ticks_late():
     assert fw.overruns > 0 and fw.ticks_late > 0
     assert max(t.end_cycle - t.start_cycle for t in fw.ticks) > fw.period_cycles
     assert len(fw.ticks) < 200 and fw.missed_ticks > 0
+
+
+def test_a_timer_paced_imu_task_slower_than_its_bytes_never_ends():
+    """At 1 MHz a byte comes every 87 cycles and parsing one costs more: kl_vn_task never finds
+    the ring empty, so the first tick never leaves its IMU task, every compare after it is
+    missed, and the ring overflows (what the C does on such a chip)."""
+    fw = FlightFirmware(settings(f_cpu_hz=1_000_000, pacing="timer"))
+    imu(fw, 0, 1_000_000_000)
+    fw.run_until(1_000_000_000)
+    assert fw.ticks == [] and fw.overruns == 0
+    start, in_imu_task = fw.unfinished_tick
+    assert in_imu_task and fw.now - start > 100 * fw.period_cycles
+    assert fw.missed_ticks > 150 and fw.usart.rx_ring_drops > 1000
 
 
 def test_default_loop_has_no_overruns_in_timer_pacing():
@@ -113,6 +126,53 @@ def test_default_loop_has_no_overruns_in_timer_pacing():
     assert len(fw.ticks) - ticks_before == 180  # one per 5 ms compare
     starts = [t.start_cycle for t in fw.ticks[5:]]
     assert all(b - a == 40_000 for a, b in zip(starts, starts[1:], strict=False))
+
+
+def test_the_timer_paced_imu_task_reads_on_while_bytes_come():
+    """kl_vn_task reads the RX ring until it finds it empty, and the VN-100's bytes keep
+    coming while it parses: a tick parses bytes whose stop bits end after it began, and none
+    that had not come by its end (tools/avr/flight_conformance.py found the binary doing so)."""
+    fw = FlightFirmware(settings(pacing="timer"))
+    byte_ns = fw.usart.setting.byte_ns()
+    t0 = 100_000_000  # after the boot
+    stream = PKT * 200  # back to back: a byte every frame time, 0.9 s of them
+    arrivals = [t0 + (i + 1) * byte_ns for i in range(len(stream))]
+    rx_pairs(fw, zip(arrivals, stream, strict=True))
+    fw.run_until(1_000_000_000)
+    assert fw.usart.rx_ring_drops == 0 and fw.usart.rx_dor == 0
+    parsed = 0
+    read_on = 0
+    ticks = [t for t in fw.ticks if fw.cycles_to_ns(t.start_cycle) > t0]
+    for t in ticks:
+        parsed += t.imu_bytes
+        came_by_start = sum(1 for a in arrivals if a <= fw.cycles_to_ns(t.start_cycle))
+        came_by_end = sum(1 for a in arrivals if a <= fw.cycles_to_ns(t.end_cycle))
+        assert parsed <= came_by_end
+        read_on += parsed > came_by_start
+    assert parsed == len(stream) and len(ticks) >= 170
+    assert read_on > len(ticks) // 2  # each parse takes a byte time or more at 115,200
+
+
+def test_an_isr_before_the_ticks_clock_read_delays_its_stamp():
+    """A tick reads the firmware clock a few cycles in (fw_clock_read); an ISR that comes
+    first delays the read, as on the chip (the binary's stamp came 7 Timer1 ticks late where
+    an ISR ran there), and the PPM loss the tick judges carries that later stamp."""
+    def flight(rx_cycle: int | None):
+        fw = FlightFirmware(settings(pacing="timer"))
+        ppm(fw, 0, 300_000_000, lambda t: {})  # frames, then the receiver silent
+        if rx_cycle is not None:  # one stray byte, its stop bit at rx_cycle
+            fw.uart_rx_block([fw.cycles_to_ns(rx_cycle)], b"\x00")
+        fw.run_until(600_000_000)
+        return fw
+
+    plain = flight(None)
+    (now, _), = plain.ppm.loss_log
+    read = plain.costs.cycles("fw_clock_read")
+    tick = next(t for t in plain.ticks if (t.start_cycle + read) // 8 == now)
+    delayed = flight(tick.start_cycle + 2)
+    (now_delayed, _), = delayed.ppm.loss_log
+    rx_isr = delayed.costs.cycles("uart_rx_isr")
+    assert now_delayed == (tick.start_cycle + read + rx_isr) // 8 > now
 
 
 def test_log_bytes_decode_and_windows_are_consistent():

@@ -53,6 +53,17 @@ def test_slow_cpu_does_not_fit_the_loop():
     assert any(p.startswith("loop:") for p in r["problems"])
 
 
+def test_a_timer_paced_tick_stuck_in_its_imu_task_is_named():
+    """At 1 MHz the VN-100's bytes come faster than the timer-paced IMU task parses them, so it
+    never finds the RX ring empty and its tick never ends: no overrun is ever counted, and the
+    report must say why the loop fails all the same."""
+    r = report_for(seconds=3.0, f_cpu_hz=1_000_000, pacing="timer")
+    assert r["fits"] is False and r["loop"]["ticks"] == 0 and r["loop"]["overruns"] == 0
+    stuck = [p for p in r["problems"] if p.startswith("loop: the tick begun at")]
+    assert len(stuck) == 1 and "the bytes come faster than it parses them" in stuck[0]
+    assert r["loop"]["missed_ticks"] > 300
+
+
 def test_cli_json(capsys):
     assert main(["budget", "--seconds", "1", "--json"]) == 0
     obj = json.loads(capsys.readouterr().out)

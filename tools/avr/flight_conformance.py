@@ -22,18 +22,22 @@ given exactly those windows, open loop (`replay`), and compared:
 A difference is explained when it is the same value at a time the two put on either side of a
 boundary: a record's t_ms one apart where the two ticks' clock reads straddle a millisecond
 (the model's tick start is an estimate, within tens of cycles of the binary's), a compare
-value taking effect one PWM period apart where the two writes straddle a BOTTOM. Anything
-else is unexplained (`Comparison.unexplained`).
+value taking effect one PWM period apart where the two writes straddle a BOTTOM, and (with the
+loop paced by Timer1, whose ticks keep one phase) a PPM loss judged a tick apart where the
+model's tick sat on the loss limit exactly (`_loss_a_tick_apart`: that record and its tick's
+motor commands). Anything else is unexplained (`Comparison.unexplained`).
 
-`python -m tools.avr.flight_conformance [SCENARIO] [--duration S]` prints the README's table;
-the default scenario is `attitude_steps_faults` (attitude steps with IMU corruption, a PPM loss
-and an IMU loss). `--closed-loop` instead flies `hover` and `attitude_steps` closed loop with
+`python -m tools.avr.flight_conformance [SCENARIO] [--duration S] [--pacing timer]` prints the
+README's table; the default scenario is `attitude_steps_faults` (attitude steps with IMU
+corruption, a PPM loss and an IMU loss), flown with the firmware's own pacing unless
+`--pacing` says otherwise. `--closed-loop` instead flies `hover` and `attitude_steps` closed loop with
 the model and with the binary and prints their figures side by side (`closed_loop`).
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import statistics
 import sys
 import time
@@ -158,7 +162,8 @@ def replay(cpu: Any, windows: list[Window], drain_ns: int = DRAIN_NS) -> Replay:
         extra = {"imu_good": rx.good, "imu_crc_failures": rx.crc_failures,
                  "imu_header_failures": rx.header_failures,
                  "imu_bytes_skipped": rx.bytes_skipped & 0xFFFF, "state": cpu.checks.state,
-                 "imu_lost": cpu.checks.imu_lost, "ppm_lost": cpu.ppm.lost}
+                 "imu_lost": cpu.checks.imu_lost, "ppm_lost": cpu.ppm.lost,
+                 "ppm_loss_log": list(cpu.ppm.loss_log)}
     return Replay(times, bytes(data), history, list(cpu.ticks), wall, ends[-1] if ends else 0,
                   extra)
 
@@ -204,6 +209,8 @@ class Comparison:
     binary: dict[str, Any]
     explained: list[str] = field(default_factory=list)
     unexplained: list[str] = field(default_factory=list)
+    # records at which the two judged a PPM loss a tick apart, at the limit (explained)
+    losses_a_tick_apart: list[int] = field(default_factory=list)
 
     @property
     def within_tolerance(self) -> float:
@@ -213,13 +220,59 @@ class Comparison:
         return sum(1 for r in self.tick_rel if abs(r) <= CYCLE_TOLERANCE) / len(self.tick_rel)
 
 
+_PPM_LOST = 1 << FLAG_BITS["ppm_lost"]
+
+
+def _loss_a_tick_apart(model: Replay, ra: dict[int, tuple[int, ...]],
+                       rb: dict[int, tuple[int, ...]], s: FirmwareSettings,
+                       isr_ticks: int) -> dict[int, str]:
+    """The records at which one CPU judged a PPM loss and the other judged it at the next
+    tick, because the model's time since the last frame sat at the limit: with the loop paced
+    by Timer1 its ticks keep one phase, so the tick that judges a loss sees the limit (a whole
+    number of loop periods) exactly, and a clock read an ISR delays, or a tick start the busy
+    wait shifts, by a cycle or two puts the binary's past it, or short of it. Record -> why."""
+    out: dict[int, str] = {}
+    t1_per_ms = s.f_cpu_hz // s.timer1_prescaler // 1000
+    limit = s.ppm_loss_timeout_ms * t1_per_ms
+    period = s.timer1_ticks_per_loop
+    losses = {now // t1_per_ms: elapsed for now, elapsed in model.extra.get("ppm_loss_log", [])}
+    for rec in sorted(set(ra) & set(rb)):
+        va, vb, na, nb = ra[rec], rb[rec], ra.get(rec + 1), rb.get(rec + 1)
+        lost_a, lost_b = bool(va[-1] & _PPM_LOST), bool(vb[-1] & _PPM_LOST)
+        if lost_a == lost_b or na is None or nb is None or not (na[-1] & nb[-1] & _PPM_LOST):
+            continue
+        if lost_b:  # the binary a tick early: the model's own loss is the next record's
+            elapsed = losses.get(na[1])
+            if elapsed is not None and elapsed - period == limit:
+                out[rec] = (f"the binary judged the PPM loss a tick before the model, whose "
+                            f"tick here was {limit} Timer1 ticks after the last frame: the "
+                            "limit exactly")
+        else:  # the model a tick early, its clock read delayed past the limit by an ISR
+            elapsed = losses.get(va[1])
+            if elapsed is not None and 0 < elapsed - limit <= isr_ticks:
+                out[rec] = (f"the model judged the PPM loss a tick before the binary, "
+                            f"{elapsed - limit} Timer1 ticks past the limit (an ISR's length)")
+    return out
+
+
 def _explain(model: Replay, binary: Replay, ra: dict[int, tuple[int, ...]],
              rb: dict[int, tuple[int, ...]], diffs: list[tuple[int, str, int, int]],
-             clock_read: int, cycles_per_ms: int, pwm_period: int) -> tuple[list[str], list[str]]:
-    """(explained, unexplained) differences (module docstring)."""
-    good: list[str] = []
+             clock_read: int, cycles_per_ms: int, pwm_period: int,
+             losses: dict[int, str]) -> tuple[list[str], list[str]]:
+    """(explained, unexplained) differences (module docstring); `losses`, the records at
+    which the two judged a PPM loss a tick apart (_loss_a_tick_apart), explain every field
+    of theirs and the motor commands of their tick and the next."""
+    good: list[str] = [f"record {rec}: {why}" for rec, why in losses.items()]
     bad: list[str] = []
+    windows: list[tuple[int, int]] = []  # motor commands the loss's tick wrote (cycles)
+    for rec in losses:
+        tick = ra[rec][0]
+        if 0 <= tick and tick + 1 < len(model.ticks):
+            windows.append((model.ticks[tick].start_cycle,
+                            model.ticks[tick + 1].end_cycle + 2 * pwm_period))
     for rec, name, x, y in diffs:
+        if rec in losses:
+            continue
         v = ra.get(rec)
         tick = v[0] if v is not None else -1  # seq: its tick's number (a record every tick)
         if name == "t_ms" and abs(x - y) == 1 and 0 <= tick < min(len(model.ticks), len(binary.ticks)):
@@ -230,8 +283,18 @@ def _explain(model: Replay, binary: Replay, ra: dict[int, tuple[int, ...]],
                             "cycles apart across a millisecond")
                 continue
         bad.append(f"record {rec}: {name} model {x}, binary {y}")
+    def outside(h: list[tuple[int, int]]) -> list[tuple[int, int]]:
+        return [e for e in h if not any(a <= e[0] <= b for a, b in windows)]
+
     for ch, (ha, hb) in enumerate(zip(model.motor_history, binary.motor_history, strict=True)):
         if ha == hb:
+            continue
+        if windows and outside(ha) != outside(hb) and [v for _, v in outside(ha)] == [
+                v for _, v in outside(hb)]:
+            ha, hb = outside(ha), outside(hb)  # the a-period-apart test below, the rest
+        elif windows and outside(ha) == outside(hb):
+            good.append(f"motor {ch + 1}: the same compare values but in the tick of a PPM "
+                        "loss judged a tick apart and the next")
             continue
         if [v for _, v in ha] != [v for _, v in hb]:
             bad.append(f"motor {ch + 1}: the compare values differ")
@@ -288,8 +351,11 @@ def compare(model: Replay, binary: Replay, layout_names: tuple[str, ...], second
               for bit in ("armed", "failsafe", "ppm_lost", "imu_lost", "log_dropped", "late")}
     s = settings if settings is not None else FirmwareSettings.load()
     fw = FlightFirmware(s)
+    longest_isr = max(fw.costs.cycles(op) for op in fw.costs.ops() if op.endswith("_isr")
+                      or op.startswith("ppm_isr"))
+    losses = _loss_a_tick_apart(model, ra, rb, s, -(-longest_isr // s.timer1_prescaler))
     good, bad = _explain(model, binary, ra, rb, diffs, fw.costs.cycles("fw_clock_read"),
-                         s.f_cpu_hz // 1000, fw.pwm.period_cycles)
+                         s.f_cpu_hz // 1000, fw.pwm.period_cycles, losses)
     common = min(len(a), len(b))
     if len(a) != len(b):
         # the flight ends between the two streams' stop bits of their last bytes
@@ -316,7 +382,8 @@ def compare(model: Replay, binary: Replay, layout_names: tuple[str, ...], second
         motors_identical=not motor, motor_differences=motor,
         ticks=(len(model.ticks), len(binary.ticks)), tick_rel=tick_rel, task_rel=task_rel,
         task_means=means, first_records=firsts, walls=(model.wall_s, binary.wall_s),
-        binary=binary_extra or {}, explained=good, unexplained=bad)
+        binary=binary_extra or {}, explained=good, unexplained=bad,
+        losses_a_tick_apart=sorted(losses))
 
 
 def run_comparison(scenario: Any, duration_s: float | None = None,
@@ -356,6 +423,8 @@ def _tx_agreement(c: Comparison) -> str:
         return "identical to the replay's end (its last byte either side of it)"
     if c.tx_identical_to_end:
         return f"identical but for {records} records' t_ms, each explained below"
+    if not any(x.startswith("record") for x in c.unexplained):
+        return f"identical but for {records} records, each explained below"
     return f"differ from byte {c.first_tx_difference}, {records} records"
 
 
@@ -503,6 +572,8 @@ def main(argv: list[str] | None = None) -> int:
                                 description=__doc__.split("\n\n")[0])
     p.add_argument("scenario", nargs="?", default="attitude_steps_faults")
     p.add_argument("--duration", type=float, default=None, help="simulated seconds")
+    p.add_argument("--pacing", choices=("imu", "timer"), default=None,
+                   help="the loop's pacing (firmware setting loop.pacing) for this flight")
     p.add_argument("--closed-loop", action="store_true",
                    help="instead: hover and attitude_steps flown closed loop by the model and "
                         "by the binary, their figures side by side")
@@ -512,7 +583,11 @@ def main(argv: list[str] | None = None) -> int:
             rows = [(name, secs, closed_loop(name, secs)) for name, secs in CLOSED_LOOP.items()]
             print(format_closed_loop(rows))
             return 0
-        c = run_comparison(load_scenario(args.scenario), args.duration)
+        scenario = load_scenario(args.scenario)
+        if args.pacing is not None:
+            scenario = dataclasses.replace(
+                scenario, firmware={**scenario.firmware, "pacing": args.pacing})
+        c = run_comparison(scenario, args.duration)
     except FirmwareBuildError as err:
         print(f"flight_conformance: {err}", file=sys.stderr)
         return 2

@@ -50,9 +50,11 @@ static uint32_t disarmed_at;
 static uint16_t log_countdown, log_seq;
 static uint8_t log_dropped_since_last;
 static uint32_t last_tick_start;
+#if !KL_PACING_TIMER
 /* Set when a tick ends with bytes in the RX ring, cleared when the idle loop finds it empty:
  * a packet completed while it is set had its last byte waiting, so its tick is late. */
 static uint8_t rx_backlog;
+#endif
 
 /* What a flight's report reads back from RAM (tools/avr, hil_bridge/simavr.py): counters. */
 struct {
