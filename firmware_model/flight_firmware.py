@@ -85,9 +85,10 @@ LOG_RECORD_OPS: Final[dict[str, int]] = {"fw_log_record": 1, "div_u32": 1}  # + 
 # what that byte sets off: waking from the poll.
 IDLE_BYTE_OPS: Final[dict[str, int]] = {"vn_idle_byte": 1}
 IDLE_WAKE_OPS: Final[dict[str, int]] = {"vn_idle_wake": 1}
-# TIMER1_COMPA (timer pacing): OCR1A += period (16-bit read-modify-write), set the tick flag
-# [estimate: the binary's COMPA is not calibrated].
-COMPA_OPS: Final[dict[str, int]] = {"isr_entry_exit": 1, "ld_st_byte": 4 + 1, "add16": 1, "alu8": 1}
+# TIMER1_COMPA (timer pacing): OCR1A += period, then the tick flag set, or, found still set,
+# a missed tick counted (python -m tools.avr.isr_costs measures both on the binary)
+COMPA_OPS: Final[dict[str, int]] = {"timer1_compa_isr": 1}
+COMPA_MISSED_OPS: Final[dict[str, int]] = {"timer1_compa_missed": 1}
 
 
 class TickRecord(Record):
@@ -178,6 +179,7 @@ class FlightFirmware(Atmega328p):
 
         # cached kernel totals (cycles), from the cost table
         self._compa_isr = self.costs.total(COMPA_OPS)
+        self._compa_missed_isr = self.costs.total(COMPA_MISSED_OPS)
         self._setpoint_cycles = self.costs.total(SETPOINT_OPS)
         self._reset_heading_cycles = self.costs.total(RESET_HEADING_OPS)
         self._mix_cycles = self.costs.total(MIX_OPS)
@@ -686,15 +688,17 @@ class _LoopTimerIsr(InterruptSource):
         self.ic = fw.interrupts
         self.period = fw._compa_period
         self.cost = fw._compa_isr
+        self.missed_cost = fw._compa_missed_isr
 
     def request(self) -> int:
         return self.timer1.ocr1a_match
 
     def run(self, start: int) -> int:
         t1 = self.timer1
-        end = self.ic.service(t1.ocr1a_match, _V_COMPA, self.cost)
-        t1.ocr1a_match += self.period
         fw = self.fw
+        end = self.ic.service(t1.ocr1a_match, _V_COMPA,
+                              self.missed_cost if fw._flag else self.cost)
+        t1.ocr1a_match += self.period
         if fw._flag:
             fw.missed_ticks += 1
         else:

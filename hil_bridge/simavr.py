@@ -186,20 +186,45 @@ class SimavrFlightCpu:
                 return len(mem) - i
         return 0
 
-    def profile(self) -> dict[str, int]:
-        """Cycles per function of the binary since time zero (its ELF symbols; an ISR's
-        entry, the runner's 4 response cycles, is charged to the instruction before it)."""
+    def profile_table(self) -> list[tuple[int, int, int]]:
+        """(flash byte address, executions, cycles) of every instruction run since time zero;
+        an ISR's entry, the runner's 4 response cycles, is charged to the instruction before
+        it."""
         self._pipe.send(b"P")
         self._pipe.expect(b"P")
         n, = struct.unpack("<I", self._pipe.read(4))
+        return list(struct.iter_unpack("<IQQ", self._pipe.read(n * 20)))
+
+    def profile(self, table: list[tuple[int, int, int]] | None = None) -> dict[str, int]:
+        """Cycles per function of the binary since time zero (its ELF symbols), from
+        `table` (profile_table's, read now when not given)."""
         funcs = sorted((v, v + size, name) for name, (v, size) in self.symbols.items()
                        if size and v < _DATA_OFFSET)
         out: dict[str, int] = {}
         starts = [f[0] for f in funcs]
-        for addr, _execs, cycles in struct.iter_unpack("<IQQ", self._pipe.read(n * 20)):
+        for addr, _execs, cycles in (self.profile_table() if table is None else table):
             i = bisect.bisect_right(starts, addr) - 1
             name = funcs[i][2] if i >= 0 and addr < funcs[i][1] else f"0x{addr:04x}"
             out[name] = out.get(name, 0) + cycles
+        return out
+
+    def vector_cycles(self, table: list[tuple[int, int, int]]) -> dict[int, tuple[int, int]]:
+        """Per interrupt vector the binary defines: (entries, cycles from the response to the
+        RETI's end), from a profile_table. An entry is an execution of its function's first
+        instruction; its cycles are the function's, its vector-table JMP's and the 4 response
+        cycles the runner adds (charged to the instruction the interrupt followed)."""
+        at = {addr: (execs, cycles) for addr, execs, cycles in table}
+        out: dict[int, tuple[int, int]] = {}
+        for name, (start, size) in self.symbols.items():
+            if not name.startswith("__vector_") or not size or start >= _DATA_OFFSET:
+                continue
+            n = int(name[len("__vector_"):])
+            entries = at.get(start, (0, 0))[0]
+            if not entries:
+                continue
+            body = sum(c for a, (_e, c) in at.items() if start <= a < start + size)
+            jmp = at.get(4 * n, (0, 0))[1]  # the 328P's table: a 4-byte JMP per vector
+            out[n] = (entries, body + jmp + 4 * entries)
         return out
 
     def close(self) -> None:
@@ -297,8 +322,11 @@ class SimavrFlightCpu:
         """At the end of a flight: the binary's state, its stack's deepest point and its
         cycles per function, kept in `final`; then the runner stops."""
         if self.final is None:
+            table = self.profile_table()
             self.final = {**self.firmware_state(), "stack_bytes": self.stack_bytes(),
-                          "function_cycles": self.profile()}
+                          "function_cycles": self.profile(table),
+                          "vector_cycles": self.vector_cycles(table), "profile_table": table,
+                          "isr_cycles": self.counters.isr_cycles}
             self.close()
         return self.final
 

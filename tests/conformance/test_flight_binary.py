@@ -9,7 +9,6 @@ binary against the model's flights (`python -m tools.avr.flight_conformance --cl
 
 from __future__ import annotations
 
-import dataclasses
 import statistics
 from pathlib import Path
 
@@ -29,6 +28,7 @@ from tools.avr.flight_conformance import (
     record_flight,
     replay,
     truth_difference,
+    with_pacing,
 )
 from tools.scenario import load_scenario
 
@@ -46,10 +46,7 @@ def flown(request: pytest.FixtureRequest,
     IMU task parses on while bytes come, and whose PPM poll follows that parse)."""
     from tools.avr.board import simavr_flight_cpu
 
-    scenario = load_scenario(str(SCENARIO))
-    scenario = dataclasses.replace(scenario, firmware={**scenario.firmware,
-                                                       "pacing": request.param})
-    windows, settings = record_flight(scenario)
+    windows, settings = record_flight(with_pacing(load_scenario(str(SCENARIO)), request.param))
     assert settings.pacing == request.param
     model = replay(FlightFirmware(settings), windows)
     cpu = simavr_flight_cpu(settings, avr_build_dir)
@@ -155,6 +152,27 @@ def test_the_faults_drive_both_into_the_same_state_at_the_same_record(flown: tup
             assert m == b, (k, m, b)
     assert c.counters["imu_crc_failures"][0] > 20
     assert c.counters["state"][0] == 0  # disarmed by the IMU loss, not re-armed
+
+
+def test_each_isr_costs_the_binary_what_the_model_charges(flown: tuple) -> None:
+    """The binary's profile split by vector adds up to the runner's own ISR count; each vector
+    ran as often in both; the model's cycles are within 2 % of the binary's, and TIMER1_COMPA's
+    (timer pacing, both its paths measured by tools/avr/isr_costs.py) the same to the cycle."""
+    from tools.avr.isr_costs import costs
+
+    _, model, binary, s = flown
+    vec = binary.extra["vector_cycles"]
+    assert sum(cycles for _, cycles in vec.values()) == binary.extra["isr_cycles"] > 0
+    per_vector = {c.name: c for c in costs(model.extra["isr_stats"], vec)}
+    for name, c in per_vector.items():
+        if name == "TIMER1_COMPB":  # the IMU watchdog's: the model charges it nothing (README)
+            assert s.pacing == "imu" and c.model_runs == 0 and c.binary_entries > 0
+            continue
+        assert c.model_runs == c.binary_entries > 0, name
+        assert abs(c.binary_cycles - c.model_cycles) / c.model_cycles < 0.02, name
+    if s.pacing == "timer":
+        compa = per_vector["TIMER1_COMPA"]
+        assert compa.model_cycles == compa.binary_cycles
 
 
 def test_the_tx_line_runs_back_to_back(flown: tuple) -> None:

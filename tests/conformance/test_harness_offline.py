@@ -128,3 +128,37 @@ def test_recorded_flight_vectors_join_the_generated_ones(tmp_path: Path) -> None
     got = all_vectors(k, 50, 1, flight_path=path)
     assert len(got) == 51 and got[-1].data == bytes.fromhex("fa0128")
     assert all_vectors(k, 50, 1, flight_path=tmp_path / "absent.jsonl") == got[:50]
+
+
+def _compa_like_profile(set_runs: int, missed_runs: int) -> list[tuple[int, int, int]]:
+    """A profile of a two-path ISR at 0x100 (vector 11, its JMP at 0x2c): a 10-cycle common
+    head, a branch taken (2) on the set path and not (1) on the missed one, 3 cycles set-only,
+    22 missed-only, a 19-cycle common tail."""
+    n = set_runs + missed_runs
+    return [(0x2C, n, 3 * n), (0x100, n, 10 * n), (0x104, n, 2 * set_runs + missed_runs),
+            (0x106, missed_runs, 22 * missed_runs), (0x108, set_runs, 3 * set_runs),
+            (0x10A, n, 19 * n), (0x300, 7, 14)]  # the last: another function's
+
+
+def test_two_paths_splits_a_branchy_isr() -> None:
+    from tools.avr.isr_costs import two_paths
+
+    a, b = two_paths(_compa_like_profile(900, 40), 0x100, 0x10, 11, 940, 40)
+    assert (a, b) == (4 + 3 + 10 + 2 + 3 + 19, 4 + 3 + 10 + 1 + 22 + 19)
+
+
+@pytest.mark.parametrize("set_runs, missed_runs", [(50, 50), (940, 0)])
+def test_two_paths_refuses_paths_it_cannot_tell_apart(set_runs: int, missed_runs: int) -> None:
+    from tools.avr.isr_costs import ProfileShapeError, two_paths
+
+    with pytest.raises(ProfileShapeError):
+        two_paths(_compa_like_profile(set_runs, missed_runs), 0x100, 0x10, 11,
+                  set_runs + missed_runs, missed_runs)
+
+
+def test_two_paths_refuses_a_third_path() -> None:
+    from tools.avr.isr_costs import ProfileShapeError, two_paths
+
+    table = _compa_like_profile(900, 40) + [(0x10C, 5, 10)]  # run neither always nor by a path
+    with pytest.raises(ProfileShapeError, match="0x010c"):
+        two_paths(table, 0x100, 0x10, 11, 940, 40)

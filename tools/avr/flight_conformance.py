@@ -55,7 +55,7 @@ from protocols.logrecord import decode_card
 __all__ = ["Window", "InputRecorder", "record_flight", "replay", "Replay", "Comparison",
            "compare", "format_comparison", "CYCLE_TOLERANCE", "CLOSED_LOOP",
            "CLOSED_LOOP_TOLERANCE", "truth_difference", "flight_figures", "closed_loop",
-           "format_closed_loop", "main"]
+           "format_closed_loop", "add_flight_arguments", "with_pacing", "main"]
 
 CYCLE_TOLERANCE = 0.05  # a tick's cycles, binary against model
 # the counters both keep (the binary's uint16 ones compared as such)
@@ -163,7 +163,9 @@ def replay(cpu: Any, windows: list[Window], drain_ns: int = DRAIN_NS) -> Replay:
                  "imu_header_failures": rx.header_failures,
                  "imu_bytes_skipped": rx.bytes_skipped & 0xFFFF, "state": cpu.checks.state,
                  "imu_lost": cpu.checks.imu_lost, "ppm_lost": cpu.ppm.lost,
-                 "ppm_loss_log": list(cpu.ppm.loss_log)}
+                 "ppm_loss_log": list(cpu.ppm.loss_log),
+                 "isr_stats": {name: (st.runs, st.cycles)
+                               for name, st in cpu.interrupts.stats().items()}}
     return Replay(times, bytes(data), history, list(cpu.ticks), wall, ends[-1] if ends else 0,
                   extra)
 
@@ -564,16 +566,29 @@ def format_closed_loop(rows: list[tuple[str, float, tuple]]) -> str:
     return "\n".join(lines)
 
 
+def add_flight_arguments(p: argparse.ArgumentParser) -> None:
+    """The recorded flight's arguments, shared by the tools that replay one: its scenario,
+    duration and the loop's pacing."""
+    p.add_argument("scenario", nargs="?", default="attitude_steps_faults")
+    p.add_argument("--duration", type=float, default=None, help="simulated seconds")
+    p.add_argument("--pacing", choices=("imu", "timer"), default=None,
+                   help="the loop's pacing (firmware setting loop.pacing) for this flight")
+
+
+def with_pacing(scenario: Any, pacing: str | None) -> Any:
+    """`scenario` with its firmware's loop pacing overridden (None: as it is)."""
+    if pacing is None:
+        return scenario
+    return dataclasses.replace(scenario, firmware={**scenario.firmware, "pacing": pacing})
+
+
 def main(argv: list[str] | None = None) -> int:
     from tools.avr.firmware import FirmwareBuildError
     from tools.scenario import load_scenario
 
     p = argparse.ArgumentParser(prog="python -m tools.avr.flight_conformance",
                                 description=__doc__.split("\n\n")[0])
-    p.add_argument("scenario", nargs="?", default="attitude_steps_faults")
-    p.add_argument("--duration", type=float, default=None, help="simulated seconds")
-    p.add_argument("--pacing", choices=("imu", "timer"), default=None,
-                   help="the loop's pacing (firmware setting loop.pacing) for this flight")
+    add_flight_arguments(p)
     p.add_argument("--closed-loop", action="store_true",
                    help="instead: hover and attitude_steps flown closed loop by the model and "
                         "by the binary, their figures side by side")
@@ -583,11 +598,7 @@ def main(argv: list[str] | None = None) -> int:
             rows = [(name, secs, closed_loop(name, secs)) for name, secs in CLOSED_LOOP.items()]
             print(format_closed_loop(rows))
             return 0
-        scenario = load_scenario(args.scenario)
-        if args.pacing is not None:
-            scenario = dataclasses.replace(
-                scenario, firmware={**scenario.firmware, "pacing": args.pacing})
-        c = run_comparison(scenario, args.duration)
+        c = run_comparison(with_pacing(load_scenario(args.scenario), args.pacing), args.duration)
     except FirmwareBuildError as err:
         print(f"flight_conformance: {err}", file=sys.stderr)
         return 2
