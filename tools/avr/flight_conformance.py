@@ -423,10 +423,11 @@ def _tx_agreement(c: Comparison) -> str:
         return "identical"
     if c.tx_identical_to_end and not records:
         return "identical to the replay's end (its last byte either side of it)"
+    some = f"{records} record{'' if records == 1 else 's'}"
     if c.tx_identical_to_end:
-        return f"identical but for {records} records' t_ms, each explained below"
+        return f"identical but for {some}' t_ms, each explained below".replace("record'", "record's")
     if not any(x.startswith("record") for x in c.unexplained):
-        return f"identical but for {records} records, each explained below"
+        return f"identical but for {some}, each explained below"
     return f"differ from byte {c.first_tx_difference}, {records} records"
 
 
