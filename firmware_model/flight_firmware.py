@@ -4,7 +4,8 @@ What it models: the chapter's flight CPU (SEED_FACTS, section 11.3): a main loop
 200 Hz doing, in the chapter's order, (1) IMU receive (`vn100_rx`), (2) PPM (`ppm_decoder`),
 (3) checks (`checks`), (4) control (the core engineer's `setpoints`, `pid`, `mixer`),
 (5) PWM out (OCR writes to Timer0/Timer2, `timers`), (6) logging (`logger`), while the USART RX,
-USART UDRE, Timer1 capture and (timer pacing) Timer1 compare ISRs preempt it. The chip it runs
+USART UDRE, Timer1 capture and Timer1 compare ISRs preempt it (compare A paces the loop, or
+compare B is the IMU pacing's watchdog). The chip it runs
 on (clock, peripherals, interrupt arbitration, the main program's time, its pins) is
 `firmware_model.atmega328p`; this module is what the firmware does on it.
 
@@ -19,7 +20,9 @@ Pacing (setting `pacing`):
 - "imu": the idle loop polls the RX ring and parses bytes as they come (those cycles hide in
   the gaps between bytes; only the backlog beyond the elapsed idle time delays anything); a tick
   starts when a good packet completes. With no packet for `imu_watchdog_periods` loop periods a
-  tick runs anyway, so the checks can cut the motors on IMU loss.
+  tick runs anyway, so the checks can cut the motors on IMU loss: Timer1 compare B's ISR marks
+  the deadline, which each tick re-arms `fw_watchdog_arm` cycles after its clock read (until
+  then an old deadline still fires it).
 - "timer": TIMER1_COMPA fires every loop period (OCR1A += period) and sets a flag; the tick
   parses the ring until it finds it empty, the bytes that come during the parse included (a
   run of kl_vn_task), and its PPM poll follows that parse. A flag set again before the loop
@@ -55,6 +58,7 @@ TASKS: Final[tuple[str, ...]] = ("imu", "ppm", "checks", "control", "pwm", "log"
 _U32: Final = 0xFFFFFFFF
 _V_CAPT: Final = VECTORS["TIMER1_CAPT"]
 _V_COMPA: Final = VECTORS["TIMER1_COMPA"]
+_V_COMPB: Final = VECTORS["TIMER1_COMPB"]
 
 # What happens when a main-program work segment ends (FlightFirmware._script).
 _END_NOTHING: Final = 0
@@ -89,6 +93,8 @@ IDLE_WAKE_OPS: Final[dict[str, int]] = {"vn_idle_wake": 1}
 # a missed tick counted (python -m tools.avr.isr_costs measures both on the binary)
 COMPA_OPS: Final[dict[str, int]] = {"timer1_compa_isr": 1}
 COMPA_MISSED_OPS: Final[dict[str, int]] = {"timer1_compa_missed": 1}
+# TIMER1_COMPB (IMU pacing): the IMU watchdog's compare sets watchdog_due
+COMPB_OPS: Final[dict[str, int]] = {"timer1_compb_isr": 1}
 
 
 class TickRecord(Record):
@@ -180,6 +186,7 @@ class FlightFirmware(Atmega328p):
         # cached kernel totals (cycles), from the cost table
         self._compa_isr = self.costs.total(COMPA_OPS)
         self._compa_missed_isr = self.costs.total(COMPA_MISSED_OPS)
+        self._compb_isr = self.costs.total(COMPB_OPS)
         self._setpoint_cycles = self.costs.total(SETPOINT_OPS)
         self._reset_heading_cycles = self.costs.total(RESET_HEADING_OPS)
         self._mix_cycles = self.costs.total(MIX_OPS)
@@ -191,6 +198,7 @@ class FlightFirmware(Atmega328p):
         self._idle_byte_cycles = self.costs.total(IDLE_BYTE_OPS)
         self._idle_wake_cycles = self.costs.total(IDLE_WAKE_OPS)
         self._clock_read_cycles = self.costs.cycles("fw_clock_read")
+        self._watchdog_arm_cycles = self.costs.cycles("fw_watchdog_arm")
         self.period_cycles = s.loop_period_cycles
         self._compa_period = s.timer1_ticks_per_loop * s.timer1_prescaler
         self._watchdog_ticks = s.imu_watchdog_periods * self.period_cycles // s.timer1_prescaler
@@ -201,8 +209,11 @@ class FlightFirmware(Atmega328p):
         # the firmware's own ISR bodies on the chip's request lines
         self.register(_PpmCaptureIsr(self))
         self._timer_paced = s.pacing == "timer"
+        self._watchdog_isr = _WatchdogIsr(self)
         if self._timer_paced:
             self.register(_LoopTimerIsr(self))
+        else:
+            self.register(self._watchdog_isr)
         self.reset()
 
     # ------------------------------------------------------------------------------ state
@@ -228,6 +239,8 @@ class FlightFirmware(Atmega328p):
         self.mapper = StickMapper(self.mapper_config)
         if self._timer_paced:
             self.timer1.ocr1a_match = self._compa_period
+        # setup(): OCR1B = the watchdog's ticks, the first deadline (IMU pacing)
+        self._watchdog_isr.arm(self._watchdog_ticks)
         self._flag = False
         self._flag_cycle = 0
         self.missed_ticks = 0
@@ -422,6 +435,7 @@ class FlightFirmware(Atmega328p):
         self._last_tick_start = self.now
         # setup() reads the clock and arms the watchdog from it
         self._last_stamp = (self.now + self._clock_read_cycles) // self._timer1_prescaler
+        self._watchdog_isr.arm(self._last_stamp + self._watchdog_ticks)
         self._idle_since = self.now
         # bytes that piled up during boot are stale; the parser sees them as they are
         if self._timer_paced:
@@ -456,6 +470,8 @@ class FlightFirmware(Atmega328p):
             stamp = self.now // self._timer1_prescaler
         self._last_stamp = stamp
         self._cur_stamp = stamp & _U32
+        # tick(): watchdog_arm(now), its OCR1B written fw_watchdog_arm cycles after the read
+        self._watchdog_isr.arm(stamp + self._watchdog_ticks, self.now + self._watchdog_arm_cycles)
         sample = self._tick_sample
         if self._tick_timer:
             # kl_vn_task reads the ring until it finds it empty, and bytes go on arriving while
@@ -676,6 +692,46 @@ class _PpmCaptureIsr(InterruptSource):
     def run(self, start: int) -> int:
         request, icr = self.timer1.take_capture(start)
         return self.ic.service(request, _V_CAPT, self.decoder.capture(icr))
+
+
+class _WatchdogIsr(InterruptSource):
+    """TIMER1_COMPB (IMU pacing): the IMU watchdog's compare. Each tick re-arms it (OCR1B = its
+    stamp + the watchdog's ticks, the flag cleared); not re-armed, OCR1B matches again every
+    65,536 Timer1 ticks, as during the boot's wait for the logger. Its ISR only sets
+    watchdog_due, for which the idle loop's deadline stands: here it is its cycles."""
+
+    def __init__(self, fw: FlightFirmware) -> None:
+        super().__init__(_V_COMPB)
+        self.ic = fw.interrupts
+        self.prescaler = fw._timer1_prescaler
+        self.cost = fw._compb_isr
+        self.match_tick = 0  # the Timer1 tick (not wrapped) at which TCNT1 next equals OCR1B
+        self._next_match = 0  # a re-arm not yet written: its match tick, and its cycle
+        self._rearm_cycle = -1
+
+    def arm(self, match_tick: int, at_cycle: int = -1) -> None:
+        """OCR1B set for `match_tick`, the pending flag cleared; `at_cycle`: written then,
+        not now (an old match before it still runs the ISR)."""
+        if at_cycle < 0:
+            self.match_tick = match_tick
+            self._rearm_cycle = -1
+        else:
+            self._next_match = match_tick
+            self._rearm_cycle = at_cycle
+
+    def request(self) -> int:
+        # OCF1B is set one timer tick after TCNT1 == OCR1B (datasheet)
+        r = (self.match_tick + 1) * self.prescaler
+        if 0 <= self._rearm_cycle <= r:  # the re-arm comes first: the old match never fires
+            self.match_tick = self._next_match
+            self._rearm_cycle = -1
+            r = (self.match_tick + 1) * self.prescaler
+        return r
+
+    def run(self, start: int) -> int:
+        end = self.ic.service(self.request(), _V_COMPB, self.cost)
+        self.match_tick += 0x10000
+        return end
 
 
 class _LoopTimerIsr(InterruptSource):

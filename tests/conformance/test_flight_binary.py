@@ -156,8 +156,9 @@ def test_the_faults_drive_both_into_the_same_state_at_the_same_record(flown: tup
 
 def test_each_isr_costs_the_binary_what_the_model_charges(flown: tuple) -> None:
     """The binary's profile split by vector adds up to the runner's own ISR count; each vector
-    ran as often in both; the model's cycles are within 2 % of the binary's, and TIMER1_COMPA's
-    (timer pacing, both its paths measured by tools/avr/isr_costs.py) the same to the cycle."""
+    ran as often in both (the watchdog's TIMER1_COMPB within 2 runs); the model's cycles are
+    within 2 % of the binary's, and the Timer1 compares' (measured by tools/avr/isr_costs.py)
+    the same to the cycle a run."""
     from tools.avr.isr_costs import costs
 
     _, model, binary, s = flown
@@ -165,8 +166,11 @@ def test_each_isr_costs_the_binary_what_the_model_charges(flown: tuple) -> None:
     assert sum(cycles for _, cycles in vec.values()) == binary.extra["isr_cycles"] > 0
     per_vector = {c.name: c for c in costs(model.extra["isr_stats"], vec)}
     for name, c in per_vector.items():
-        if name == "TIMER1_COMPB":  # the IMU watchdog's: the model charges it nothing (README)
-            assert s.pacing == "imu" and c.model_runs == 0 and c.binary_entries > 0
+        if name == "TIMER1_COMPB":
+            # the IMU watchdog: a lost packet puts the next tick on its deadline, where the
+            # tick's re-arm (fw_watchdog_arm cycles after its clock read) races the match
+            assert s.pacing == "imu" and abs(c.model_runs - c.binary_entries) <= 2, c
+            assert c.model_mean == c.binary_mean and c.binary_entries > 30
             continue
         assert c.model_runs == c.binary_entries > 0, name
         assert abs(c.binary_cycles - c.model_cycles) / c.model_cycles < 0.02, name

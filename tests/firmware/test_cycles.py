@@ -153,9 +153,12 @@ def test_kernel_ops_are_measured_with_their_provenance():
 
 
 def _glue_ops() -> list[str]:
-    """The ops tools/avr/flight_calibrate.py measures: fw_* and the idle loop's vn_idle_*."""
+    """The ops tools/avr/flight_calibrate.py measures: fw_* and the idle loop's vn_idle_*, but
+    for the instants within a tick counted from the disassembly (its clock read, and the
+    watchdog's re-arm after it), which are not costs."""
     t = CostTable.load()
-    return [op for op in t.ops() if op.startswith(("fw_", "vn_idle_")) and op != "fw_clock_read"]
+    return [op for op in t.ops() if op.startswith(("fw_", "vn_idle_"))
+            and op not in ("fw_clock_read", "fw_watchdog_arm")]
 
 
 def test_the_firmwares_own_code_is_measured_on_the_flight_binary():

@@ -8,9 +8,10 @@ tally (`InterruptController.stats`) gives what it charged for the same vector. A
 cycles depend on its path (the PPM capture) is compared as a mean over the flight.
 
 TIMER1_COMPA (the timer-paced loop's) has two paths: it sets the tick flag, or finds it still
-set and counts a missed tick; each is measured from the profile (`two_paths`). `--write PATH`
-rewrites the two ops the model charges for them, `timer1_compa_isr` and `timer1_compa_missed`,
-from a timer-paced flight: nothing else measures them. USART_RX and USART_UDRE stay
+set and counts a missed tick; each is measured from the profile (`two_paths`). TIMER1_COMPB
+(the IMU-paced loop's watchdog) has one. `--write PATH` rewrites the ops the model charges for
+those that ran, `timer1_compa_isr` and `timer1_compa_missed` (`--pacing timer`) or
+`timer1_compb_isr` (IMU pacing): nothing else measures them. USART_RX and USART_UDRE stay
 counted from the disassembly (`uart_rx_isr`, `uart_udre_isr`); this prints how they compare.
 
     python -m tools.avr.isr_costs [SCENARIO] [--duration S] [--pacing imu|timer] [--write PATH]
@@ -31,10 +32,11 @@ from tools.avr.calibrate import append_ops, rewrite_cost_table
 from tools.avr.flight_conformance import add_flight_arguments, record_flight, replay, with_pacing
 
 __all__ = ["IsrCost", "measure", "costs", "two_paths", "ProfileShapeError", "compa_paths",
-           "format_table", "source_text", "COMPA_OP", "COMPA_MISSED_OP", "main"]
+           "format_table", "source_text", "COMPA_OP", "COMPA_MISSED_OP", "COMPB_OP", "main"]
 
 COMPA_OP = "timer1_compa_isr"  # the path that sets the tick flag
 COMPA_MISSED_OP = "timer1_compa_missed"  # the path that finds it set: a missed tick counted
+COMPB_OP = "timer1_compb_isr"  # the IMU watchdog's compare (IMU pacing), one path
 _V_COMPA_LIBC = 11  # avr-libc's TIMER1_COMPA_vect
 
 
@@ -144,15 +146,15 @@ def compa_paths(final: dict[str, Any], symbols: dict[str, tuple[int, int]]) -> t
                      final["missed_ticks"])
 
 
-def source_text(path: str, runs: int, scenario: str, seconds: float,
-                versions: dict[str, str]) -> str:
-    """The `source` string of a TIMER1_COMPA path measured on the binary."""
-    return (f"measured: the flight binary's TIMER1_COMPA (tools/avr_firmware/flight_main.c, "
+def source_text(vector: str, path: str, runs: int, scenario: str, seconds: float,
+                pacing: str, versions: dict[str, str]) -> str:
+    """The `source` string of an ISR path measured on the binary."""
+    return (f"measured: the flight binary's {vector} (tools/avr_firmware/flight_main.c, "
             f"avr-gcc {versions.get('avr-gcc', '?')} -Os -mmcu=atmega328p, avr-libc "
             f"{versions.get('avr-libc', '?')}) on simavr {versions.get('simavr', '?')} "
-            f"(tools/avr/simavr_board.c's profile), response to RETI's end, the {path} path "
-            f"({runs} runs in {scenario}, {seconds:.0f} s, timer pacing); regenerate: python -m "
-            "tools.avr.isr_costs --pacing timer --write firmware_model/costs.toml")
+            f"(tools/avr/simavr_board.c's profile), response to RETI's end, {path} "
+            f"({runs} runs in {scenario}, {seconds:.0f} s, {pacing} pacing); regenerate: python -m "
+            f"tools.avr.isr_costs --pacing {pacing} --write firmware_model/costs.toml")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -163,7 +165,7 @@ def main(argv: list[str] | None = None) -> int:
                                 description=__doc__.split("\n\n")[0])
     add_flight_arguments(p)
     p.add_argument("--write", type=Path, default=None, metavar="PATH",
-                   help=f"rewrite {COMPA_OP} in this cost table (needs a timer-paced flight)")
+                   help="rewrite the Timer1 compare ISRs' ops that ran in this cost table")
     args = p.parse_args(argv)
     try:
         scenario = load_scenario(args.scenario)
@@ -175,33 +177,45 @@ def main(argv: list[str] | None = None) -> int:
     total = sum(c.binary_cycles for c in per_vector)
     print(f"\nbinary: {total} ISR cycles by vector, {final['isr_cycles']} by the runner's own "
           f"count from response to RETI")
-    compa = next((c for c in per_vector if c.name == "TIMER1_COMPA" and c.binary_entries), None)
-    if compa is None:
-        if args.write is not None:
-            print("isr_costs: no TIMER1_COMPA ran: --write needs a timer-paced flight "
-                  "(--pacing timer)", file=sys.stderr)
+    by_name = {c.name: c for c in per_vector if c.binary_entries}
+    versions = toolchain_versions() if args.write is not None else {}
+    where = (scenario.name, final["seconds"], final["settings"].pacing, versions)
+    rows: dict[str, tuple[int, str]] = {}
+    compa = by_name.get("TIMER1_COMPA")
+    if compa is not None:
+        try:
+            flag_set, missed = compa_paths(final, final["symbols"])
+        except ProfileShapeError as err:
+            print(f"isr_costs: TIMER1_COMPA: {err}", file=sys.stderr)
             return 2
-        return 0
-    try:
-        flag_set, missed = compa_paths(final, final["symbols"])
-    except ProfileShapeError as err:
-        print(f"isr_costs: TIMER1_COMPA: {err}", file=sys.stderr)
-        return 2
-    n_missed = final["missed_ticks"]
-    print(f"TIMER1_COMPA on the binary: {flag_set} cycles setting the tick flag "
-          f"({compa.binary_entries - n_missed} runs), {missed} counting a missed tick ({n_missed})")
+        n_missed = final["missed_ticks"]
+        print(f"TIMER1_COMPA on the binary: {flag_set} cycles setting the tick flag "
+              f"({compa.binary_entries - n_missed} runs), {missed} counting a missed tick "
+              f"({n_missed})")
+        rows[COMPA_OP] = (flag_set, source_text("TIMER1_COMPA", "the flag-set path",
+                                                compa.binary_entries - n_missed, *where))
+        rows[COMPA_MISSED_OP] = (missed, source_text("TIMER1_COMPA", "the missed-tick path",
+                                                     n_missed, *where))
+    compb = by_name.get("TIMER1_COMPB")
+    if compb is not None:
+        if compb.binary_cycles % compb.binary_entries:
+            print(f"isr_costs: TIMER1_COMPB: {compb.binary_cycles} cycles in "
+                  f"{compb.binary_entries} runs: more than one path", file=sys.stderr)
+            return 2
+        rows[COMPB_OP] = (compb.binary_cycles // compb.binary_entries, source_text(
+            "TIMER1_COMPB", "its one path", compb.binary_entries, *where))
     if args.write is not None:
-        versions = toolchain_versions()
-        rows = {COMPA_OP: (flag_set, source_text("flag-set", compa.binary_entries - n_missed,
-                                                 scenario.name, final["seconds"], versions)),
-                COMPA_MISSED_OP: (missed, source_text("missed-tick", n_missed, scenario.name,
-                                                      final["seconds"], versions))}
+        if not rows:
+            print("isr_costs: neither TIMER1_COMPA nor TIMER1_COMPB ran: nothing to write",
+                  file=sys.stderr)
+            return 2
         text = args.write.read_text()
         for op, row in rows.items():
             text = (rewrite_cost_table(text, {op: row}) if f"[ops.{op}]" in text
                     else append_ops(text, {op: row}))
         args.write.write_text(text)
-        print(f"wrote {COMPA_OP} = {flag_set}, {COMPA_MISSED_OP} = {missed} to {args.write}")
+        print("wrote " + ", ".join(f"{op} = {v}" for op, (v, _) in rows.items())
+              + f" to {args.write}")
     return 0
 
 
