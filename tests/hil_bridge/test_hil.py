@@ -18,6 +18,7 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from hil_bridge.capture import read_capture
@@ -131,6 +132,21 @@ def _bytes_in(times, data, start_ns, end_ns, baud):
             if start_ns <= t - frame_ns and t <= end_ns]
 
 
+def _read_as_traced(times, data, num: int, den: int, trace_start_ns: int,
+                    window: tuple[int, int]) -> list[int]:
+    """What a UART reading `window` gets from these bytes drawn as a trace begun at
+    `trace_start_ns` draws them: a receiver joining a line that runs back to back finds its
+    first frame only after the line has idled (tests/tools/traces.py uart_bytes)."""
+    from hil_bridge.trace import uart_waveform
+    from tests.tools.traces import Pin
+
+    t, levels = uart_waveform(np.array(times, np.int64), np.frombuffer(bytes(data), np.uint8),
+                              num, den)
+    i = int(np.searchsorted(t, trace_start_ns, side="right"))
+    pin = Pin(int(levels[i - 1]) if i else 1, [int(x) for x in t[i:]], [int(x) for x in levels[i:]])
+    return [b for _t, b in uart_bytes(pin, num / den, *window)]
+
+
 def test_board_and_hil_trace_their_wires(tmp_path):
     """`--trace` on both sides: the PC's VN-100 line carries the packets it sent, the board's
     RXD and TXD what its capture holds; the board's trace has the firmware's markers, the PC's
@@ -158,10 +174,16 @@ def test_board_and_hil_trace_their_wires(tmp_path):
     assert len(sent) > 6_000 and traced == sent
     captured = read_capture(tmp_path / "b.capture")
     window = (2_000_000_000 + 5_000_000, 4_000_000_000 - 5_000_000)
-    for pin, direction, baud in (("avr_rxd", "rx", 115200), ("avr_txd", "tx", 8e6 / 72)):
-        want = _bytes_in(*captured.stream(direction), *window, baud)
-        got = [b for _t, b in uart_bytes(board_vcd.pins[pin], baud, *window)]
-        assert got == want, pin
+    for pin, direction, (num, den) in (("avr_rxd", "rx", (115200, 1)),
+                                       ("avr_txd", "tx", (8_000_000, 72))):
+        want = _bytes_in(*captured.stream(direction), *window, num / den)
+        got = [b for _t, b in uart_bytes(board_vcd.pins[pin], num / den, *window)]
+        # the trace begins at 2 s: when the line runs back to back past the 5 ms margin (a
+        # late tick's record behind the last), the read joins it at its next idle, as the
+        # capture's bytes drawn from 2 s are read
+        assert got == _read_as_traced(*captured.stream(direction), num, den, 2_000_000_000,
+                                      window), pin
+        assert 0 <= len(want) - len(got) < 200 and got == want[len(want) - len(got):], pin
 
 
 class Relay:
