@@ -291,13 +291,14 @@ def _explain(model: Replay, binary: Replay, ra: dict[int, tuple[int, ...]],
     for ch, (ha, hb) in enumerate(zip(model.motor_history, binary.motor_history, strict=True)):
         if ha == hb:
             continue
-        if windows and outside(ha) != outside(hb) and [v for _, v in outside(ha)] == [
-                v for _, v in outside(hb)]:
-            ha, hb = outside(ha), outside(hb)  # the a-period-apart test below, the rest
-        elif windows and outside(ha) == outside(hb):
-            good.append(f"motor {ch + 1}: the same compare values but in the tick of a PPM "
-                        "loss judged a tick apart and the next")
-            continue
+        if windows:
+            oa, ob = outside(ha), outside(hb)
+            if oa == ob:
+                good.append(f"motor {ch + 1}: the same compare values but in the tick of a PPM "
+                            "loss judged a tick apart and the next")
+                continue
+            if [v for _, v in oa] == [v for _, v in ob]:
+                ha, hb = oa, ob  # the a-period-apart test below, the rest
         if [v for _, v in ha] != [v for _, v in hb]:
             bad.append(f"motor {ch + 1}: the compare values differ")
             continue
@@ -423,9 +424,10 @@ def _tx_agreement(c: Comparison) -> str:
         return "identical"
     if c.tx_identical_to_end and not records:
         return "identical to the replay's end (its last byte either side of it)"
-    some = f"{records} record{'' if records == 1 else 's'}"
+    some = f"{records} record" if records == 1 else f"{records} records"
     if c.tx_identical_to_end:
-        return f"identical but for {some}' t_ms, each explained below".replace("record'", "record's")
+        whose = f"{some}'s" if records == 1 else f"{some}'"
+        return f"identical but for {whose} t_ms, each explained below"
     if not any(x.startswith("record") for x in c.unexplained):
         return f"identical but for {some}, each explained below"
     return f"differ from byte {c.first_tx_difference}, {records} records"
